@@ -24,21 +24,43 @@ reference, out and optionally materials; a subject may override reference/materi
     name = "normal"
     loads = "s01/normal.h5"
 
+A trial gives exactly one of `loads` (a LoadHistory .h5/.csv) or `ms`, the musculoskeletal
+outputs that msfe.ms.loads turns into one (MS_SOURCES lists the sources and their keys):
+
+    [[trials]]
+    name = "normal"
+    [trials.ms]
+    source = "opensim"            # msfe.ms.loads.opensim_loads
+    model = "../gait/gait2392_subject01/subject01_simbody_adjusted_StaticOp.osim"
+    kinematics = "../gait/gait2392_subject01/subject01_walk1_Kinematics.sto"
+    forces = "../gait/gait2392_subject01/subject01_stanceR_StaticOptimization_force.sto"
+    reactions = "../gait/gait2392_subject01/subject01_stanceR_JointReaction_ReactionLoads.sto"
+    grf = "../gait/gait2392_subject01/subject01_walk1_grf_0-2s.mot"   # optional
+    # optional: side = "right" | "left", knee_markers = [lateral, medial], quadriceps = [...],
+    # body_weight = N
+
+(in a cohort: [subjects.trials.ms]). Stage 1 makes the LoadHistory into the trial's folder
+(<subject dir>/<trial>/loads.h5 and loads.csv, provenance "made_by" and "ms_inputs": the
+function, the input paths with their SHA-256 and the options) and from then on the trial is
+a file trial of that loads.h5. With --resume a loads.h5 whose provenance records the same
+source, function, file contents and options is reused instead of remade.
+
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); max_iter, linear_solver (solver options);
 xdmf_every.
 
-Stages: (1) every trial's LoadHistory is read, checked (frame, units from its metadata;
-the axial force against the body weight) and plotted with its axial force peaks; (2) each
-subject's knee is built from its recipe, checked and written (HDF5 + VTU) with a mesh
-figure; (3) the FE stage of every trial (msfe.studies.trial.run_trial) on a process pool
-or Dask; (4) Table 2 per subject, the medial contact force per subject and alteration with
-the best alterations, and the report (msfe.studies.report).
+Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
+from its metadata; the axial force against the body weight) and plotted with its axial
+force peaks; (2) each subject's knee is built from its recipe, checked and written (HDF5 +
+VTU) with a mesh figure; (3) the FE stage of every trial (msfe.studies.trial.run_trial) on
+a process pool or Dask; (4) Table 2 per subject, the medial contact force per subject and
+alteration with the best alterations, and the report (msfe.studies.report).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import time
@@ -58,6 +80,27 @@ OPTIONS = {  # key -> (type, meaning)
     "linear_solver": (str, "auto | pardiso | superlu | amg"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
 }
+# source -> (function of msfe.ms.loads, required path keys, optional path keys, other keys);
+# key -> meaning, for the error messages
+MS_SOURCES = {
+    "opensim": (
+        "opensim_loads",
+        {"model": "OpenSim model .osim",
+         "kinematics": "coordinates .sto/.mot (inverse kinematics)",
+         "forces": "static optimization *_force.sto (muscle tensions, N)",
+         "reactions": "JointReaction *_ReactionLoads.sto (hip reaction on the femur)"},
+        {"grf": "ground reactions .mot for the stance events (default: stance = the output "
+                "times)"},
+        {"side": "'right' (default) or 'left' (mirrored into a right knee)",
+         "knee_markers": "[lateral, medial] femoral knee markers (default R.Knee.Lat, "
+                         "R.Knee.Med; L. on the left side)",
+         "quadriceps": "muscle names without side suffix for the patellar load",
+         "body_weight": "N (default: the model's mass times g)"}),
+}
+MS_NO_ROUTE = {  # sources with a reader in msfe.ms.io but no load route in msfe.ms.loads
+    "anybody": "msfe.ms.io.anybody reads AnyBody HDF5 outputs, but msfe.ms.loads has no "
+               "AnyBody load route yet: make a LoadHistory file and give it as loads",
+}
 AXIAL_BW_RANGE = (0.5, 10.0)  # plausible peak axial knee force in body weights (walking)
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -67,9 +110,34 @@ class StudyError(ValueError):
 
 
 @dataclass
+class MSInputs:
+    """A trial's MS outputs: msfe.ms.loads.<function>(**files, **options) is its LoadHistory."""
+
+    source: str
+    function: str
+    files: dict  # key -> resolved Path
+    options: dict
+    where: str  # "trials[1].ms": the study-file key, for messages
+
+    def record(self) -> dict:
+        """What the made LoadHistory's provenance keeps, and what --resume compares."""
+        return {"source": self.source, "function": f"msfe.ms.loads.{self.function}",
+                "files": {k: {"path": str(p), "sha256": _sha256(p)}
+                          for k, p in self.files.items()},
+                "options": dict(self.options)}
+
+    def make(self):
+        from msfe.ms import loads as ms_loads
+
+        lh, _ = getattr(ms_loads, self.function)(**self.files, **self.options)
+        return lh
+
+
+@dataclass
 class Trial:
     name: str
-    loads: Path
+    loads: Path | None  # the given LoadHistory; None for an MS trial (see trial_loads)
+    ms: MSInputs | None = None
 
 
 @dataclass
@@ -127,13 +195,55 @@ def load_study(path) -> Study:
                              "'_', '-' or '.' only")
         return value
 
+    def ms_of(ms, w):
+        table = f"[{w.split('[')[0]}.ms]" if w.count("[") == 1 else "[subjects.trials.ms]"
+        if not isinstance(ms, dict):
+            raise StudyError(f"{path}: {w} = {ms!r} must be a table {table} with source = "
+                             f"{next(iter(MS_SOURCES))!r} and its input files")
+        known = "; ".join(f"{k!r} (msfe.ms.loads.{v[0]})" for k, v in MS_SOURCES.items())
+        if "source" not in ms:
+            raise StudyError(f"{path}: {w} needs the key 'source'; known sources: {known}")
+        src = ms["source"]
+        if src not in MS_SOURCES:
+            why = f" ({MS_NO_ROUTE[src]})" if src in MS_NO_ROUTE else ""
+            raise StudyError(f"{path}: {w}.source = {src!r} unknown{why}; known sources: {known}")
+        func, req, opt_files, opts = MS_SOURCES[src]
+        allowed = {"source": "the MS program", **req, **opt_files, **opts}
+        extra = sorted(set(ms) - set(allowed))
+        if extra:
+            raise StudyError(f"{path}: {w} has unknown keys {extra}; allowed with source = "
+                             f"{src!r}: " + "; ".join(f"{k} ({m})" for k, m in allowed.items()))
+        missing = [k for k in req if k not in ms]
+        if missing:
+            raise StudyError(f"{path}: {w} (source = {src!r}) needs the keys {missing}: "
+                             + "; ".join(f"{k} = {req[k]}" for k in missing))
+        files = {}
+        for k in [*req, *opt_files]:
+            if k in ms:
+                if not isinstance(ms[k], str):
+                    raise StudyError(f"{path}: {w}.{k} = {ms[k]!r} must be a path (a string, "
+                                     "relative to the study file)")
+                files[k] = file(f"{w}.{k}", ms[k])
+        return MSInputs(src, func, files, _ms_options(path, w, ms, opts), w)
+
     def trials_of(items, where):
         out = []
         for i, t in enumerate(items):
-            if "name" not in t or "loads" not in t:
-                raise StudyError(f"{path}: {where}[{i}] needs 'name' and 'loads'")
-            out.append(Trial(name_of(t["name"], f"{where}[{i}].name"),
-                             file(f"{where}[{i}].loads", t["loads"])))
+            w = f"{where}[{i}]"
+            extra = sorted(set(t) - {"name", "loads", "ms"})
+            if extra:
+                raise StudyError(f"{path}: {w} has unknown keys {extra}; a trial has name and "
+                                 "either loads or ms")
+            if "name" not in t or ("loads" in t) == ("ms" in t):
+                raise StudyError(
+                    f"{path}: {w} " + ("gives both 'loads' and 'ms'; " if "loads" in t else "")
+                    + "needs 'name' and exactly one of 'loads' (a LoadHistory .h5/.csv) or 'ms' "
+                    "(a table of MS outputs that msfe.ms.loads turns into one)")
+            name = name_of(t["name"], f"{w}.name")
+            if "loads" in t:
+                out.append(Trial(name, file(f"{w}.loads", t["loads"])))
+            else:
+                out.append(Trial(name, None, ms_of(t["ms"], f"{w}.ms")))
         names = [t.name for t in out]
         if "knee" in names:
             raise StudyError(f"{path}: {where} has a trial named 'knee', the folder of the knee "
@@ -187,7 +297,8 @@ def load_study(path) -> Study:
             _check_materials(path, f"subjects[{i}].materials" if cohort and sub.materials != mats
                              else "materials", sub.materials)
         for j, t in enumerate(sub.trials):
-            check_loads(t.loads, f"{path}: {w}[{j}].loads")
+            if t.ms is None:  # MS trials are checked once stage 1 has made their loads
+                check_loads(t.loads, f"{path}: {w}[{j}].loads")
     options = _options(path, d.get("options", {}))
     return Study(path=path, name=need(s, "name"), knee=subjects[0].knee, materials=mats,
                  reference=ref, out=(base / need(s, "out")).resolve(), trials=subjects[0].trials,
@@ -236,6 +347,84 @@ def _options(path, o: dict) -> dict:
     return dict(o)
 
 
+def _ms_options(path, w, ms: dict, opts: dict) -> dict:
+    out = {}
+    if "side" in ms:
+        if ms["side"] not in ("right", "left"):
+            raise StudyError(f"{path}: {w}.side = {ms['side']!r} must be 'right' or 'left'")
+        out["side"] = ms["side"]
+    for k, n in (("knee_markers", 2), ("quadriceps", None)):
+        if k in ms:
+            v = ms[k]
+            if (not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v)
+                    or (n is not None and len(v) != n)):
+                raise StudyError(f"{path}: {w}.{k} = {v!r} must be a list of "
+                                 + (f"{n} " if n else "") + f"names: {opts[k]}")
+            out[k] = tuple(v)
+    if "body_weight" in ms:
+        v = ms["body_weight"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
+            raise StudyError(f"{path}: {w}.body_weight = {v!r} must be a positive number in N")
+        out["body_weight"] = float(v)
+    return out
+
+
+def _sha256(p: Path) -> str:
+    return hashlib.sha256(Path(p).read_bytes()).hexdigest()
+
+
+def _same_inputs(old, new: dict) -> bool:
+    """Same source, function, file contents and options (paths may move with the study)."""
+    if not isinstance(old, dict):
+        return False
+    try:
+        same_files = (old["files"].keys() == new["files"].keys() and all(
+            old["files"][k]["sha256"] == v["sha256"] for k, v in new["files"].items()))
+        # the provenance went through JSON: tuples came back as lists
+        opts = json.loads(json.dumps(new["options"]))
+        return (same_files and old["source"] == new["source"]
+                and old["function"] == new["function"] and old["options"] == opts)
+    except (KeyError, TypeError, AttributeError):
+        return False
+
+
+def make_ms_loads(study: Study, trial: Trial, tdir: Path, label: str, resume: bool = False):
+    """Make an MS trial's LoadHistory into tdir/loads.h5 (+ .csv) -> (path, reused)."""
+    from msfe.loadhistory import LoadHistory
+
+    ms = trial.ms
+    h5 = tdir / "loads.h5"
+    rec = ms.record()
+    if resume and h5.exists():
+        try:
+            old = LoadHistory.from_hdf5(h5).provenance.get("ms_inputs")
+        except (ValueError, OSError, KeyError):
+            old = None  # unreadable or not ours: make it again
+        if _same_inputs(old, rec):
+            return h5, True
+    try:
+        lh = ms.make()
+    except (ValueError, KeyError, OSError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        raise StudyError(f"{study.path}: {ms.where} (trial {label}, source = {ms.source!r}): "
+                         f"msfe.ms.loads.{ms.function} could not make the loads: {msg}; fix the "
+                         "file or key named there") from exc
+    lh.provenance["made_by"] = f"msfe run: study {study.path}, trial {label} ({ms.where})"
+    lh.provenance["ms_inputs"] = rec
+    tdir.mkdir(parents=True, exist_ok=True)
+    lh.to_hdf5(h5)
+    lh.to_csv(h5.with_suffix(".csv"))
+    return h5, False
+
+
+def trial_loads(study: Study, out: Path, sub: Subject, trial: Trial) -> Path:
+    """The LoadHistory file the trial's FE stage reads: the given one, or the one stage 1
+    makes for an MS trial."""
+    if trial.ms is None:
+        return trial.loads
+    return subject_dir(study, out, sub) / trial.name / "loads.h5"
+
+
 def check_loads(lpath: Path, where: str):
     """Read and check one LoadHistory; StudyError naming `where` (file: key) and the fix."""
     from msfe.studies.trial import read_loads
@@ -273,7 +462,8 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
         for t in sub.trials:
             specs.append(TrialSpec(
                 subject=sub.name if study.cohort else "", trial=t.name, knee=str(sub.knee),
-                loads=str(t.loads), out=str(subject_dir(study, out, sub) / t.name),
+                loads=str(trial_loads(study, out, sub, t)),
+                out=str(subject_dir(study, out, sub) / t.name),
                 materials=str(sub.materials) if sub.materials else None,
                 frames=o.get("frames"), stance_end=o.get("stance_end"),
                 frames_per_increment=int(o.get("frames_per_increment", 1)), solver=solver,
@@ -303,16 +493,32 @@ def run_study(study: Study, out: Path | None = None, progress=print, jobs: int |
                                                          "trials": {}})
         for tr in sub.trials:
             k += 1
-            lh = check_loads(tr.loads, f"{study.path}: loads of {sub.name}/{tr.name}")
-            loads[sub.name, tr.name] = lh
-            pk = lh.force_peaks()
             tdir = sdir / tr.name
             tdir.mkdir(parents=True, exist_ok=True)
-            lh.to_hdf5(tdir / "loads.h5")
+            made = {}
+            if tr.ms is None:
+                lpath = tr.loads
+                lh = check_loads(lpath, f"{study.path}: loads of {sub.name}/{tr.name}")
+                lh.to_hdf5(tdir / "loads.h5")
+            else:
+                tm = time.perf_counter()
+                lpath, reused = make_ms_loads(study, tr, tdir, _label(study, sub, tr), resume)
+                lh = check_loads(lpath, f"{study.path}: loads made from {tr.ms.where}")
+                made = {"ms": {"source": tr.ms.source,
+                               "function": f"msfe.ms.loads.{tr.ms.function}",
+                               "files": {k_: str(v) for k_, v in tr.ms.files.items()},
+                               "options": tr.ms.options,
+                               "made": "reused (--resume, same inputs)" if reused else "made"}}
+                progress(f"[{k}/{n_trials}] loads {_label(study, sub, tr)}: "
+                         + (f"reused {lpath} (same {tr.ms.source} inputs)" if reused else
+                            f"made from {tr.ms.source} outputs by msfe.ms.loads."
+                            f"{tr.ms.function} in {time.perf_counter() - tm:.1f} s -> {lpath}"))
+            loads[sub.name, tr.name] = lh
+            pk = lh.force_peaks()
             fig = lh.plot(tdir / "loads.png")
             axial = lh.axial_force()
             bw = lh.body_weight or float("nan")
-            rec = {"loads": str(tr.loads), "frames": lh.n,
+            rec = {"loads": str(lpath), **made, "frames": lh.n,
                    "stance_s": float(lh.time[-1] - lh.time[0]),
                    "peaks": {k_: [int(v[0]), float(v[1]), float(v[2])] for k_, v in pk.items()},
                    "peak_axial_N": float(axial.max()), "peak_axial_BW": float(axial.max() / bw),
