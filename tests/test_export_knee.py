@@ -45,8 +45,21 @@ def test_knee_model_description(knee_and_loads):
     a = loads["uy"].amplitude
     assert np.allclose(a(t0 + lh.time - lh.time[0]), lh.F_femur[:, 1])
     assert a(T_CONTACT) < 0 and a(0.0) == 0.0  # light compressive contact force first
-    mz = {ld.dof: ld for ld in pat.loads}["rz"].amplitude
+    # the patellar force acts at the quadriceps insertion, which moves with the patella;
+    # its moment replaces M_patella, which stays available as patella_load="reference_point"
+    assert np.allclose(pat.points["quadriceps"], knee.load_points["patella"])
+    pl = {p.dof: p for p in pat.point_loads}
+    assert set(pl) == {"ux", "uy", "uz"} and all(p.point == "quadriceps" for p in pl.values())
+    for k, d in enumerate(("ux", "uy", "uz")):
+        assert np.allclose(pl[d].amplitude(t0 + lh.time - lh.time[0]), lh.F_patella[:, k])
+    assert all(ld.value == 0.0 for ld in pat.loads)
+    assert any("M_patella is replaced" in n for n in info.notes)
+    pat_rp = knee_model(knee, lh, patella_load="reference_point")[0].reference_points[1]
+    mz = {ld.dof: ld for ld in pat_rp.loads}["rz"].amplitude
     assert np.allclose(mz(t0 + lh.time - lh.time[0]), lh.M_patella[:, 2])
+    assert not pat_rp.point_loads
+    with pytest.raises(ValueError, match="patella_load"):
+        knee_model(knee, lh, patella_load="centre")
     flex = fem.prescribed[0].amplitude
     assert np.allclose(flex(t0 + lh.time - lh.time[0]), np.deg2rad(lh.flexion - lh.flexion[0]))
     springs = [i for i in model.interactions if isinstance(i, Springs)][0]
@@ -118,7 +131,7 @@ def test_knee_decks_carry_the_load_history(knee_and_loads, tmp_path):
     from test_export_abaqus import blocks, parse_inp
 
     knee, lh = knee_and_loads
-    model, _ = knee_model(knee, lh)
+    model, _ = knee_model(knee, lh, patella_load="reference_point")
     rep = write_inp(model, tmp_path / "k.inp", InpOptions(hold_first_step=first_step_hold(knee)))
     P = parse_inp((tmp_path / "k.inp").read_text())
     amps = {b[1]["NAME"]: np.array([float(v) for r in b[2] for v in r]).reshape(-1, 2)
@@ -153,6 +166,22 @@ def test_knee_decks_carry_the_load_history(knee_and_loads, tmp_path):
     assert {(r.find("rb").text, r.find("dof").text) for r in moments} == {
         ("RIGID_femur", "Rv"), ("RIGID_femur", "Rw"), ("RIGID_patella", "Ru"),
         ("RIGID_patella", "Rv"), ("RIGID_patella", "Rw")}
+    # the default: the patellar force on the quadriceps insertion node, no patellar moment
+    model, _ = knee_model(knee, lh)
+    rep = write_inp(model, tmp_path / "q.inp", InpOptions(hold_first_step=first_step_hold(knee)))
+    P = parse_inp((tmp_path / "q.inp").read_text())
+    q = str(rep.node_ids["rp:patella:quadriceps"])
+    cl = {(b[1]["AMPLITUDE"], r[0], r[1]) for b in blocks(P, "CLOAD") for r in b[2]}
+    assert {(f"patella_F{c}", q, str(k + 1)) for k, c in enumerate("xyz")} <= cl
+    assert not any(n == str(rep.node_ids["rp:patella"]) for _, n, _ in cl)
+    write_feb(model, tmp_path / "q.feb")
+    root = ET.parse(tmp_path / "q.feb").getroot()
+    nl = [e for e in root.find("Loads") if e.get("name", "").startswith("patella_quadriceps")]
+    assert len(nl) == 3
+    sets = {e.get("name"): e.text for e in root.find("Mesh").findall("NodeSet")}
+    assert all(nl_e.get("node_set") in sets for nl_e in nl)
+    assert not [r for r in root.find("Rigid").findall("rigid_load") if r.find("rb").text ==
+                "RIGID_patella"]
 
 
 @pytest.mark.slow

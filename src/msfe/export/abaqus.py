@@ -420,6 +420,14 @@ def _reference_points(d: _Deck):
             if ld.value != 0.0:
                 d.step_lines += [f"*CLOAD, AMPLITUDE={d.amp(ld.amplitude)}",
                                  f"{ref}, {RP_DOF[ld.dof]}, {num(ld.value)}"]
+        for pl in rp.point_loads:  # dead force on the coupled attachment-point node
+            if pl.dof not in ("ux", "uy", "uz") or pl.point not in rp.points:
+                raise ExportError(f"reference point {rp.name!r}: point load on {pl.point!r} "
+                                  f"{pl.dof!r}: needs an attachment point and ux/uy/uz")
+            if pl.value != 0.0:
+                node = d.rep.node_ids[f"rp:{rp.name}:{pl.point}"]
+                d.step_lines += [f"*CLOAD, AMPLITUDE={d.amp(pl.amplitude)}",
+                                 f"{node}, {RP_DOF[pl.dof]}, {num(pl.value)}"]
         for pr in rp.prescribed:
             k = RP_DOF[pr.dof]
             line = f"{ref}, {k}, {k}, {num(pr.value)}"
@@ -591,7 +599,8 @@ def _amplitudes(d: _Deck):
     needs_step = any(
         getattr(x, "amplitude", 1) is None and np.any(np.asarray(x.value) != 0)
         for x in [*d.m.prescribed, *d.m.nodal_forces, *d.m.pressures]
-        + [ld for rp in d.m.reference_points for ld in [*rp.loads, *rp.prescribed]]
+        + [ld for rp in d.m.reference_points
+           for ld in [*rp.loads, *rp.prescribed, *rp.point_loads]]
     ) or any(t.amplitude is None for t in d.m.tractions)
     table = [(d.amp_names[id(a)], a.time, a.value) for a in amps]
     if needs_step:

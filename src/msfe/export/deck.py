@@ -106,7 +106,7 @@ def amplitudes_of(model: Model) -> list[Amplitude]:
     seen: dict[int, Amplitude] = {}
     items = [*model.prescribed, *model.nodal_forces, *model.pressures, *model.tractions]
     for rp in model.reference_points:
-        items += [*rp.loads, *rp.prescribed]
+        items += [*rp.loads, *rp.prescribed, *rp.point_loads]
     for it in items:
         a = getattr(it, "amplitude", None)
         if a is not None:

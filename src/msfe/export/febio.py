@@ -384,6 +384,7 @@ def write_feb(model: Model, path, source: str | None = None) -> ExportReport:
             _sub(bc, d, "1")
     _boundary(f, boundary)
     _loads(f, loads)
+    _point_loads(f, loads)
     for name, ids in f.new_sets.items():
         _sub(mesh_el, "NodeSet", ",".join(str(int(i)) for i in ids), name=name)
     X = model.mesh.nodes
@@ -456,6 +457,26 @@ def _loads(f: _Feb, loads):
                   surface=f.names("surface", t.surface))
         _sub(el, "scale", "1.", lc=f.curve(t.amplitude))
         _sub(el, "traction", _vec(t.vector))
+
+
+def _point_loads(f: _Feb, loads):
+    """RPPointLoad: a nodal force on the attachment point's node, which is a node of the
+    rigid body; FEBio carries the force of a rigid node to its body (force, and moment
+    about the centre of mass with the current lever arm), as msfe does."""
+    for rp in f.m.reference_points:
+        for pl in rp.point_loads:
+            if pl.dof not in ("ux", "uy", "uz") or pl.point not in rp.points:
+                raise ExportError(f"reference point {rp.name!r}: point load on {pl.point!r} "
+                                  f"{pl.dof!r}: needs an attachment point and ux/uy/uz")
+            if pl.value == 0.0:
+                continue
+            name = f.names("set", f"RP_{rp.name}_{pl.point}")
+            f.new_sets[name] = np.array([f.rep.node_ids[f"rp:{rp.name}:{pl.point}"]])
+            v = np.zeros(3)
+            v["xyz".index(pl.dof[1])] = float(pl.value)
+            el = _sub(loads, "nodal_load", name=f"{rp.name}_{pl.point}_{pl.dof}",
+                      type="nodal_force", node_set=name)
+            _sub(el, "value", _vec(v), lc=f.curve(pl.amplitude))
 
 
 def _load_data(f: _Feb, r):

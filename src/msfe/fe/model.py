@@ -121,6 +121,19 @@ class RPLoad:
 
 
 @dataclass
+class RPPointLoad:
+    """Dead force (N) at one of a reference point's attachment points (`points`): the
+    point moves with the body, the force keeps its global direction, so its moment about
+    the reference point turns with the body (a muscle pulling on a bone at its insertion;
+    docs/theory.md part E, E10). dof: ux, uy or uz (global components)."""
+
+    point: str
+    dof: str
+    value: float = 0.0
+    amplitude: Amplitude | None = None
+
+
+@dataclass
 class RPPrescribed:
     """Prescribed reference-point DOF: displacement (mm) or total rotation-vector component
     (rad) about a global axis (docs/theory.md part E).
@@ -148,7 +161,8 @@ class ReferencePoint:
     attachment points (global reference coordinates, mm) carried rigidly, e.g. ligament
     insertions for springs. Every one of the six DOFs needs exactly one RPLoad (a zero
     load leaves it free) or one RPPrescribed, or both when the prescription has `until`
-    (prescribed up to that time, then load-controlled).
+    (prescribed up to that time, then load-controlled). point_loads: dead forces at
+    attachment points (RPPointLoad), in addition to the DOF loads.
     """
 
     name: str
@@ -157,6 +171,7 @@ class ReferencePoint:
     loads: list[RPLoad] = field(default_factory=list)
     prescribed: list[RPPrescribed] = field(default_factory=list)
     points: dict = field(default_factory=dict)
+    point_loads: list[RPPointLoad] = field(default_factory=list)
 
 
 @dataclass

@@ -260,6 +260,7 @@ class Rigid:
             rpd.point_X = {name: P for name, (_, P) in pts.items()}
             rpd.slaves = np.concatenate([rpd.slaves, start + np.arange(len(pts))])
         self.sdofs = np.concatenate(sd).astype(np.int64) if sd else np.zeros((0, 3), np.int64)
+        self.point_loads = self._point_loads(m, system)
         self.a = np.concatenate(sa) if sa else np.zeros((0, 3))
         self.n = pt_dof
         self.is_slave = np.zeros(self.n, dtype=bool)
@@ -329,6 +330,40 @@ class Rigid:
                     "(it would be uncontrolled); add RPLoad for it (value 0 leaves it free)")
             out.append(Control(p, ld, u, hand.get(d)))
         return out
+
+    def _point_loads(self, m, system) -> list:
+        """[(global DOF, value, amplitude)] of every RPPointLoad, validated."""
+        t_end = m.steps[-1].t_end if m.steps else 0.0
+        out = []
+        for rp, r in zip(m.reference_points, self.rps, strict=True):
+            for i, pl in enumerate(rp.point_loads):
+                where = f"reference point {rp.name!r}: point load #{i}"
+                if pl.point not in r.points:
+                    raise ModelError(f"{where}: no attachment point {pl.point!r}; the reference "
+                                     f"point has {list(r.points)} (add it to `points`)")
+                if pl.dof not in ("ux", "uy", "uz"):
+                    raise ModelError(f"{where}: DOF {pl.dof!r} must be ux, uy or uz (a force; "
+                                     "moments go on the reference point's rx/ry/rz)")
+                if not np.isfinite(pl.value):
+                    raise ModelError(f"{where}: value {pl.value} must be finite (N)")
+                amp = pl.amplitude
+                if amp is not None and m.steps and not amp.covers(0.0, t_end):
+                    raise ModelError(f"{where}: amplitude {amp.name!r} covers t = {amp.time[0]}.."
+                                     f"{amp.time[-1]} s but the analysis runs 0..{t_end} s; "
+                                     "extend the table")
+                dof = int(self.sdofs[r.points[pl.point]][("ux", "uy", "uz").index(pl.dof)])
+                out.append((dof, float(pl.value), amp))
+        return out
+
+    def point_forces(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(DOFs, values) of the point loads at time t, added to the external load vector:
+        the reduction (J^T f and the geometric term from the slave forces) then carries
+        them to the body, with their moment about the turned lever arm."""
+        if not self.point_loads:
+            return np.zeros(0, np.int64), np.zeros(0)
+        d = np.array([p[0] for p in self.point_loads], dtype=np.int64)
+        v = np.array([p[1] * factor(p[2], t) for p in self.point_loads])
+        return d, v
 
     @staticmethod
     def _check_dirichlet(system, ids, where, label):

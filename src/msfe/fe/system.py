@@ -277,6 +277,9 @@ class System:
         n = self.pattern.n
         for v, amp in self.dead:
             f[:n] += v * factor(amp, t)
+        if self.rigid is not None:
+            d, v = self.rigid.point_forces(t)
+            np.add.at(f, d, v)
         return f
 
     # ------------------------------------------------------------ evaluation

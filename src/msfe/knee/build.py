@@ -31,6 +31,13 @@ PARTS = (
 # of the two curved surfaces (~h^2 / 8 R; 0.003 mm on the coarse knee) loads them before
 # the femur does
 MENISCUS_GAP = 0.02
+# meniscal edge relief (width, radius) in mm, recipe meniscus.<side>.edge_relief_*: the
+# meniscus falls away from the femoral condyle over the condyle's last 3 mm, 0.9 mm below it
+# at the cartilage edge. Without it the condyle's medial edge (x = xc + hw) sat over the
+# medial meniscus's inner rim and, under the stance loads, pushed a corner through the
+# meniscus: one-pass contact does not see a master corner, and a tibial cartilage element
+# under it inverted (msfe and CalculiX both stopped there): assumption (part G)
+EDGE_RELIEF = (3.0, 5.0)
 MAX_ASPECT = 12.0  # stated bound for the layered cartilage meshes (docs/theory.md part G)
 
 
@@ -47,6 +54,8 @@ class KneeModel:
     meniscal_horns: dict[str, dict]  # name -> {"node_set": str, "tibia": point (3,)}
     ties: dict[str, str]  # node set -> "femur" | "patella" | "fixed"
     pose: dict[str, float]
+    # body -> where its MS muscle force acts (patella: the quadriceps insertion), (3,)
+    load_points: dict[str, np.ndarray] = field(default_factory=dict)
     reference: dict[str, dict[str, float]] = field(default_factory=dict)  # exact integrals
     thickness: dict[str, dict[str, float]] = field(default_factory=dict)  # min/mean/max, mm
     quality: QualityReport | None = None
@@ -96,6 +105,8 @@ def shapes(rec: dict) -> dict:
             gap_angle=d2r(r[m + "opening_deg"]), h_in=r[m + "height_inner"],
             h_out=r[m + "height_outer"], gap=gap, flex=flex, dy=dy,
             gap_tibia=r.get("pose.meniscus_gap", MENISCUS_GAP),
+            relief_w=r.get(m + "edge_relief_width", EDGE_RELIEF[0]),
+            relief_rho=r.get(m + "edge_relief_radius", EDGE_RELIEF[1]),
         )
     out["pose"] = {"flexion_deg": r["pose.flexion_deg"], "gap": gap, "femur_dy": dy}
     out["contact_xz"] = contact
@@ -338,6 +349,9 @@ def build_knee(
             b: (R @ p + t if b in ("femur", "patella") else np.asarray(p, float))
             for b, p in ends.items()
         }
+    load_points = {}
+    if "patella.quadriceps_insertion" in rec:
+        load_points["patella"] = R @ np.asarray(rec["patella.quadriceps_insertion"], float) + t
     refs = {
         "femoral_cartilage": _ref(fem, "articular"),
         "tibial_cartilage_medial": _ref(sh["plateau_medial"], "articular"),
@@ -351,7 +365,7 @@ def build_knee(
         reference_points={"femur": t.copy(), "patella": t.copy()},
         frames=frames, ligaments=ligaments, meniscal_horns=meniscal_horns,
         ties={"femoral_bone": "femur", "patellar_bone": "patella", "tibial_bone": "fixed"},
-        pose=sh["pose"], reference=refs, quality=quality,
+        pose=sh["pose"], reference=refs, quality=quality, load_points=load_points,
         thickness={n: column_thickness(p) for n, (p, _s, _c) in parts.items()},
     )
 

@@ -35,6 +35,7 @@ from msfe.fe.model import (
     Prescribed,
     ReferencePoint,
     RPLoad,
+    RPPointLoad,
     RPPrescribed,
     SolverOptions,
     Step,
@@ -208,7 +209,8 @@ def first_step_hold(knee, overlap: float = 0.0) -> dict:
 
 def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
                frames_per_increment: int = 1, ramp_prestrain: bool = False,
-               damping: tuple | None = None) -> tuple[Model, KneeModelInfo]:
+               damping: tuple | None = None,
+               patella_load: str = "insertion") -> tuple[Model, KneeModelInfo]:
     """The knee as an msfe Model under a LoadHistory (module docstring).
 
     materials: {part or "cartilage"/"meniscus": (material, params, permeability)}; None
@@ -220,7 +222,16 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
     released), the patella is held over the first step, the tension-only ligaments switch C1
     (LIGAMENT_SMOOTH). False: the loads as given (what the exporters write). damping: six
     dashpot coefficients for the femur's and the patella's load-controlled DOFs (e.g.
-    DAMPING; None: none)."""
+    DAMPING; None: none). patella_load: "insertion" applies F_patella at the knee's
+    quadriceps insertion on the patella (recipe patella.quadriceps_insertion), a dead force
+    whose moment turns with the patella, in place of M_patella (the moment of the MS
+    model's own lines of action, which need not pass through this knee's patella:
+    docs/theory.md part H, section 6); "reference_point": F_patella and M_patella on the
+    patellar reference point as given. A knee without the insertion falls back to
+    "reference_point" with a note."""
+    if patella_load not in ("insertion", "reference_point"):
+        raise ValueError(f"patella_load = {patella_load!r}: use \"insertion\" or "
+                         "\"reference_point\"")
     loads.validate()
     mesh = knee.mesh
     notes = []
@@ -278,14 +289,33 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
     # sliding along the trochlea is held by MPFL/LPFL alone), then released with a
     # handover (E9): its loads start from the reaction of the hold and blend into
     # F_patella/M_patella over the second step
-    pat_loads = [RPLoad(d, 1.0, _amp(f"patella_F{c}", t_h, Fp[:, k], t2))
-                 for k, (d, c) in enumerate(zip(("ux", "uy", "uz"), "xyz", strict=True))]
-    pat_loads += [RPLoad(d, 1.0, _amp(f"patella_M{c}", t_h, Mp[:, k], t2))
-                  for k, (d, c) in enumerate(zip(("rx", "ry", "rz"), "xyz", strict=True))]
+    f_amps = [_amp(f"patella_F{c}", t_h, Fp[:, k], t2) for k, c in enumerate("xyz")]
+    ins = knee.load_points.get("patella") if patella_load == "insertion" else None
+    if patella_load == "insertion" and ins is None:
+        notes.append("patella_load = 'insertion' but the knee has no quadriceps insertion "
+                     "(recipe patella.quadriceps_insertion): F_patella and M_patella act on "
+                     "the patellar reference point as given")
+    point_loads = []
+    if ins is None:
+        pat_loads = [RPLoad(d, 1.0, a) for d, a in zip(("ux", "uy", "uz"), f_amps, strict=True)]
+        pat_loads += [RPLoad(d, 1.0, _amp(f"patella_M{c}", t_h, Mp[:, k], t2))
+                      for k, (d, c) in enumerate(zip(("rx", "ry", "rz"), "xyz", strict=True))]
+    else:
+        pts_p["quadriceps"] = np.asarray(ins, float)
+        point_loads = [RPPointLoad("quadriceps", d, 1.0, a)
+                       for d, a in zip(("ux", "uy", "uz"), f_amps, strict=True)]
+        pat_loads = [RPLoad(d, 0.0) for d in ("ux", "uy", "uz", "rx", "ry", "rz")]
+        r = np.asarray(ins, float) - np.asarray(knee.reference_points["patella"], float)
+        dM = np.linalg.norm(Mp - np.cross(r, Fp), axis=1)
+        notes.append(f"patellar load: F_patella at the quadriceps insertion {np.round(ins, 1)} mm "
+                     "(moves with the patella); the LoadHistory's M_patella is replaced by the "
+                     f"moment of that force, which differs from it by up to {dM.max() / 1e3:.1f} "
+                     "N m (the MS model's lines of action)")
     hold = [RPPrescribed(d, 0.0, until=T_CONTACT, handover=T_CONTACT)
             for d in ("ux", "uy", "uz", "rx", "ry", "rz")]
     patella = ReferencePoint("patella", tuple(knee.reference_points["patella"]),
                              tie=["patellar_bone"], loads=pat_loads, points=pts_p,
+                             point_loads=point_loads,
                              prescribed=hold if ramp_prestrain else [])
     springs = []
     for name, ends in knee.ligaments.items():

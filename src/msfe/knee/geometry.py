@@ -275,7 +275,12 @@ class Meniscus:
     (the opening faces the intercondylar region). Bottom: the tibial articular surface
     (extended over the plateau rim at the rim thickness) + gap_tibia; top: bottom + the wedge
     height h(r) = h_in + (h_out - h_in) (r - r_in) / (r_out - r_in), lowered where needed to
-    stay a radial distance gap outside the femoral articular surface at the start pose.
+    stay a radial distance gap outside the femoral articular surface at the start pose, and
+    by the edge relief c(x) = clip(d + w, 0, w)^2 / (2 rho) below the femoral condyle's
+    medial and lateral cartilage edges, d = ||x| - xc| - hw the distance outside the nearer
+    edge: the meniscus falls away from the condyle over its last w mm and stays w^2 / (2 rho)
+    below the extended surface beyond, so the edge of the condylar cartilage (a corner) does
+    not bear on the meniscus (docs/theory.md part G).
     """
 
     plateau: Plateau
@@ -292,6 +297,8 @@ class Meniscus:
     flex: float = 0.0  # start pose of the femur
     dy: float = 0.0
     gap_tibia: float = 0.0  # clearance above the tibial cartilage (the menisci rest on it)
+    relief_w: float = 0.0  # mm, edge relief starts this far inside the condyle edges
+    relief_rho: float = 5.0  # mm, radius of the relief's fall-away
 
     @property
     def phi_range(self):
@@ -309,7 +316,13 @@ class Meniscus:
         h = self.h_in + (self.h_out - self.h_in) * (r - self.r_in) / (self.r_out - self.r_in)
         # the femoral surface offset by gap along its radius (= its normal on the cylinder)
         fem = self.femur.lower_surface_y(x, z, self.flex, self.dy, offset=self.gap)
-        return bot + np.minimum(h, fem - bot)
+        return bot + np.minimum(h, fem - self.edge_relief(x) - bot)
+
+    def edge_relief(self, x):
+        if self.relief_w <= 0.0:
+            return np.zeros_like(np.asarray(x, float))
+        d = np.abs(np.abs(x) - self.femur.xc) - self.femur.hw
+        return np.clip(d + self.relief_w, 0.0, self.relief_w) ** 2 / (2.0 * self.relief_rho)
 
     def _integrate(self, density) -> float:
         r, wr = gauss_panels(self.r_in, self.r_out, 20)

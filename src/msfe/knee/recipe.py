@@ -48,6 +48,8 @@ _MENISCUS = {
     "cells_circumferential": (I, 4, 2000, True),
     "cells_radial": (I, 1, 200, True),
     "horn_attachment_offset": (F, 0.0, 50.0, True),
+    "edge_relief_width": (F, 0.0, 20.0, False),
+    "edge_relief_radius": (F, 0.5, 100.0, False),
 }
 SCHEMA = {
     "model": {
@@ -93,6 +95,7 @@ SCHEMA = {
         "core_cells": (I, 1, 200, True),
         "ring_cells": (I, 1, 200, True),
         "split_line": (D, None, None, True),
+        "quadriceps_insertion": (V3, -INF, INF, False),
     },
     "meniscus.medial": _MENISCUS,
     "meniscus.lateral": _MENISCUS,
