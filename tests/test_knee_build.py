@@ -379,3 +379,31 @@ def test_mesh_h5_errors(tmp_path):
         read_mesh_h5(tmp_path / "x.h5")
     with pytest.raises(MeshError, match="no such file"):
         read_mesh_h5(tmp_path / "y.h5")
+
+
+def test_meniscal_edge_relief_follows_its_formula():
+    """c(x) = clip(d + w, 0, w)^2 / (2 rho) below the condyle's edges (theory part G 2.4):
+    0 well inside the condyle, w^2 / (2 rho) at and beyond the edge, and the meniscus top
+    lowered by exactly c where the femur caps it."""
+    from dataclasses import replace
+
+    from msfe.knee.build import shapes
+
+    rec = load_recipe(COARSE)
+    men = shapes(rec)["meniscus_medial"]
+    on = replace(men, relief_w=3.0, relief_rho=5.0)
+    xc, hw = men.femur.xc, men.femur.hw
+    x = np.array([xc, xc + hw - 4.0, xc + hw - 1.5, xc + hw, xc + hw + 2.0, -(xc - hw) - 1.0])
+    ref = np.array([0.0, 0.0, 1.5**2 / 10, 0.9, 0.9, 2.0**2 / 10])
+    assert np.allclose(on.edge_relief(x), ref, rtol=0, atol=1e-12)
+    assert np.all(men.edge_relief(x) == 0.0)  # w = 0: off, the recipe default
+    # over the meniscus: the top is lowered by the relief where the femur caps the wedge
+    R, PH = np.meshgrid(np.linspace(men.r_in, men.r_out, 9), np.linspace(*men.phi_range, 40))
+    xm, zm = men.xz(R, PH)
+    bot = men.bottom_y(xm, zm)
+    h = men.h_in + (men.h_out - men.h_in) * (R - men.r_in) / (men.r_out - men.r_in)
+    fem = men.femur.lower_surface_y(xm, zm, men.flex, men.dy, offset=men.gap)
+    assert np.allclose(men.top_y(xm, zm, R), bot + np.minimum(h, fem - bot), atol=1e-12)
+    lowered = men.top_y(xm, zm, R) - on.top_y(xm, zm, R)
+    ref = np.minimum(h, fem - bot) - np.minimum(h, fem - on.edge_relief(xm) - bot)
+    assert np.allclose(lowered, ref, atol=1e-12) and lowered.max() > 0.5

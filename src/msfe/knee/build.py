@@ -31,13 +31,12 @@ PARTS = (
 # of the two curved surfaces (~h^2 / 8 R; 0.003 mm on the coarse knee) loads them before
 # the femur does
 MENISCUS_GAP = 0.02
-# meniscal edge relief (width, radius) in mm, recipe meniscus.<side>.edge_relief_*: the
-# meniscus falls away from the femoral condyle over the condyle's last 3 mm, 0.9 mm below it
-# at the cartilage edge. Without it the condyle's medial edge (x = xc + hw) sat over the
-# medial meniscus's inner rim and, under the stance loads, pushed a corner through the
-# meniscus: one-pass contact does not see a master corner, and a tibial cartilage element
-# under it inverted (msfe and CalculiX both stopped there): assumption (part G)
-EDGE_RELIEF = (3.0, 5.0)
+# meniscal edge relief (width, radius) in mm, recipe meniscus.<side>.edge_relief_*; off by
+# default: 3 mm / 5 mm (0.9 mm below the condyle's cartilage edge) kept a tibial element
+# under the medial condyle's edge from inverting, but the coarse stance then stopped
+# earlier in msfe (0.210 s against 0.223 s) and at the same time in CalculiX (docs/theory.md
+# part G, 2.4)
+EDGE_RELIEF = (0.0, 5.0)
 MAX_ASPECT = 12.0  # stated bound for the layered cartilage meshes (docs/theory.md part G)
 
 
