@@ -234,3 +234,38 @@ def test_knee_with_an_frpve_set_is_poroelastic_in_abaqus(knee_and_loads, tmp_pat
     C = parse_inp((tmp_path / "c.inp").read_text())
     assert not blocks(C, "USER MATERIAL") and len(blocks(C, "HYPERELASTIC")) == len(knee.parts)
     assert sum("fibril network is omitted" in a for a in rep.approximations) == len(knee.parts)
+
+
+def test_elastic_fibril_menisci_are_hoop_orthotropic_in_calculix(knee_and_loads, tmp_path):
+    """The default elastic set's menisci (FRPVE with elastic fibrils) go to CalculiX as linear
+    transversely isotropic about the hoop: a cylindrical *ORIENTATION about each meniscus's
+    own vertical axis (recovered from the circumferential field: the recipe's arc centre to
+    1e-9 mm) and E_hoop = E_m + E0."""
+    from msfe.knee.build import shapes
+    from msfe.knee.fe_model import ELASTIC_ASSUMED
+    from msfe.knee.recipe import load_recipe
+    from test_export_abaqus import blocks, parse_inp
+
+    knee, lh = knee_and_loads
+    model, _ = knee_model(knee, lh)
+    rep = write_inp(model, tmp_path / "m.inp", InpOptions(flavour="calculix"))
+    P = parse_inp((tmp_path / "m.inp").read_text())
+    rec = load_recipe(RECIPE)
+    rec["pose.flexion_deg"] = float(lh.flexion[0])
+    sh = shapes(rec)
+    orient = {b[1]["NAME"]: [float(v) for v in b[2][0]] for b in blocks(P, "ORIENTATION")}
+    _, p, _ = ELASTIC_ASSUMED["meniscus"]
+    for side in ("medial", "lateral"):
+        men = sh[f"meniscus_{side}"]
+        a = orient[f"HOOP_meniscus_{side}"]
+        assert abs(a[0] - men.cx) < 1e-9 and abs(a[2] - men.cz) < 1e-9
+        assert a[3] == a[0] and a[5] == a[2] and a[4] == a[1] + 1.0  # vertical axis
+    el = [[float(v) for v in b[2][0]] for b in blocks(P, "ELASTIC")
+          if b[1].get("TYPE") == "ENGINEERING CONSTANTS"]
+    assert len(el) == 2
+    E1, E2, E3, nu12, nu13, nu23, G12, G13 = el[0]
+    assert (E1, E2, E3) == (p["E_m"], p["E_m"] + p["E0"], p["E_m"])
+    assert abs(nu12 / E1 - p["nu_m"] / E2) < 1e-12 and nu13 == nu23 == p["nu_m"]
+    sec = [b[1] for b in blocks(P, "SOLID SECTION") if "ORIENTATION" in b[1]]
+    assert len(sec) == 2
+    assert any("transversely isotropic about the hoop" in a for a in rep.approximations)

@@ -128,3 +128,22 @@ def test_xdmf_export_reads_back(tmp_path, monkeypatch):
         t, pd, _ = rd.read_data(1)
     assert t == pytest.approx(1.0)
     assert pd["u"][mesh.node_sets["xmax"], 0] == pytest.approx(0.1)
+
+
+def test_extrapolated_start_reaches_the_same_states_in_fewer_iterations(model_module, tmp_path):
+    """SolverOptions.extrapolate: each increment after the first of a step starts from
+    x_n + (x_n - x_n-1) dt / dt_prev. Same converged states (to the Newton tolerance) on
+    the large-strain poroelastic column, fewer Newton iterations under its smooth ramp."""
+    from dataclasses import replace
+
+    base = model_module.build()
+    plain = solve(base, str(tmp_path / "p.h5"))
+    extra = solve(replace(base, options=replace(base.options, extrapolate=True)),
+                  str(tmp_path / "e.h5"))
+    assert plain.increments == extra.increments and extra.cutbacks == 0
+    assert extra.iterations < 0.9 * plain.iterations, (extra.iterations, plain.iterations)
+    a, b = read_results(tmp_path / "p.h5"), read_results(tmp_path / "e.h5")
+    assert np.allclose(a["time"], b["time"])
+    scale = np.abs(a["u"]).max()
+    assert np.abs(a["u"] - b["u"]).max() < 1e-6 * scale
+    assert np.abs(a["p"] - b["p"]).max() < 1e-6 * np.abs(a["p"]).max()

@@ -265,7 +265,10 @@ def test_start_pose_gap_and_flexion(fine):
     for s in ("tibial_articular_medial", "tibial_articular_lateral", "meniscus_medial_femoral",
               "patellar_articular"):
         d, _ = cKDTree(F).query(m.nodes[m.surface_node_set(s)])
-        assert gap * 0.95 < d.min() < gap + 1.0, s
+        # the menisci sit the gap off the femur along its radius, which on the steep outer
+        # flank of the condyles (frontal slope up to ~30 deg) is ~0.87 gap along the normal
+        lo = 0.85 if s.startswith("meniscus") else 0.95
+        assert gap * lo < d.min() < gap + 1.0, s
 
 
 def test_ligaments_move_with_their_bones(fine):
@@ -392,8 +395,8 @@ def test_meniscal_edge_relief_follows_its_formula():
     rec = load_recipe(COARSE)
     men = shapes(rec)["meniscus_medial"]
     on = replace(men, relief_w=3.0, relief_rho=5.0)
-    xc, hw = men.femur.xc, men.femur.hw
-    x = np.array([xc, xc + hw - 4.0, xc + hw - 1.5, xc + hw, xc + hw + 2.0, -(xc - hw) - 1.0])
+    xc, hw, ho = men.femur.xc, men.femur.hw, men.femur.hw_o
+    x = np.array([xc, xc + ho - 4.0, xc + ho - 1.5, xc + ho, xc + ho + 2.0, -(xc - hw) - 1.0])
     ref = np.array([0.0, 0.0, 1.5**2 / 10, 0.9, 0.9, 2.0**2 / 10])
     assert np.allclose(on.edge_relief(x), ref, rtol=0, atol=1e-12)
     assert np.all(men.edge_relief(x) == 0.0)  # w = 0: off, the recipe default

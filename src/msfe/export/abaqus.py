@@ -101,6 +101,7 @@ class _Deck:
         self.poro = any(b.permeability is not None for b in model.blocks) and not self.ccx
         self.fixed_ends: list[int] = []
         self.frpve_blocks: list = []  # (block, n_history): initial SDVs written after sections
+        self.orientations: list = []  # (name, point on the vertical hoop axis)
         self.ratio_blocks: list = []  # blocks needing an initial void ratio
 
     def w(self, *lines: str):
@@ -209,8 +210,9 @@ def _materials(d: _Deck):
     for b in m.blocks:
         mat = d.names("material", f"MAT_{b.name}")
         d.w(f"*MATERIAL, NAME={mat}")
+        orient = None
         if b.material in FRPVE:
-            _frpve(d, b)
+            orient = _frpve(d, b)
         elif b.material == "linear_elastic":
             _elastic_or_substitute(d, b, float(b.params["E"]), float(b.params["nu"]))
         elif b.material == "neo_hookean":
@@ -221,7 +223,13 @@ def _materials(d: _Deck):
                               "frpve, frpve_meniscus")
         if b.permeability is not None and not d.ccx:
             _permeability(d, b)
-        d.w(f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}")
+        if orient is not None:
+            C = d.orientations[-1][1]
+            # cylindrical: a and b on the axis (here vertical through C); 1 radial, 2 hoop
+            d.w(f"*ORIENTATION, NAME={orient}, SYSTEM=CYLINDRICAL",
+                ", ".join(num(v) for v in (*C, C[0], C[1] + 1.0, C[2])))
+        d.w(f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}"
+            + (f", ORIENTATION={orient}" if orient is not None else ""))
 
 
 def _neo_hooke(d: _Deck, E: float, nu: float):
@@ -293,12 +301,72 @@ def wilson_small_strain(b, p: dict, depth: float | None = None, target: str = ""
     return 2.0 * G * (1.0 + nu), nu, text
 
 
+def hoop_axis(d: _Deck, b) -> np.ndarray:
+    """Point (3,) on the vertical axis (global y) about which the block's circumferential
+    field turns: the least-squares centre C of (X_e - C) . c_e = 0 over its elements (a
+    hoop direction is normal to the radius). Refused when the field is missing or is not a
+    hoop about one vertical axis."""
+    mesh = d.m.mesh
+    c = mesh.node_fields.get("circumferential")
+    if c is None:
+        raise ExportError(f"block {b.name!r}: no circumferential field on the mesh to orient "
+                          "the meniscus's hoop stiffness")
+    e = d.m.elements_of(b.elements, f"block {b.name!r}")
+    X = mesh.nodes[mesh.elements[e]].mean(axis=1)
+    cv = np.asarray(c).reshape(mesh.n_nodes, 3)[mesh.elements[e]].mean(axis=1)
+    cv /= np.linalg.norm(cv, axis=1, keepdims=True)
+    A = cv[:, [0, 2]]
+    rhs = np.einsum("ij,ij->i", cv[:, [0, 2]], X[:, [0, 2]])
+    cxz, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    C = np.array([cxz[0], 0.0, cxz[1]])
+    r = X - C
+    r[:, 1] = 0.0
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    hoop = np.cross(np.array([0.0, 1.0, 0.0]), r)
+    off = np.abs(np.einsum("ij,ij->i", hoop, cv))
+    if off.min() < 0.98 or np.abs(cv[:, 1]).max() > 0.05:
+        raise ExportError(f"block {b.name!r}: its circumferential field is not a hoop about one "
+                          f"vertical axis (worst alignment {off.min():.3f}); the CalculiX "
+                          "orthotropic meniscus needs one")
+    return C
+
+
+def _hoop_orthotropic(d: _Deck, b, p) -> str:
+    """An elastic-fibril FRPVE meniscus (E_eps = 0) for CalculiX: linear transversely
+    isotropic about the hoop direction in a cylindrical *ORIENTATION about the meniscus's
+    vertical axis (1 radial, 2 hoop, 3 axial): E1 = E3 = E_m, E2 = E_m + E0 (the fibril adds
+    E0 along the hoop in small strain: rho D E0 with rho = D = 1 and no secondary fibrils),
+    nu13 = nu21 = nu23 = nu_m, G = E_m / (2 (1 + nu_m)). Returns the orientation name."""
+    Em, nu, E0 = float(p["E_m"]), float(p["nu_m"]), float(p["E0"])
+    E2 = Em + E0
+    nu12 = nu * Em / E2  # nu_12 / E_1 = nu_21 / E_2 with nu_21 = nu_m (hoop load, radial contraction)
+    G = Em / (2 * (1 + nu))
+    C = hoop_axis(d, b)
+    name = d.names("orientation", f"HOOP_{b.name}")
+    d.w("*ELASTIC, TYPE=ENGINEERING CONSTANTS",
+        ", ".join(num(v) for v in (Em, E2, Em, nu12, nu, nu, G, G)),
+        num(G))
+    d.orientations.append((name, C))
+    d.rep.approx(f"block {b.name!r}: FRPVE meniscus with elastic fibrils (E_eps = 0) written "
+                 f"for CalculiX as linear transversely isotropic about the hoop (cylindrical "
+                 f"orientation about x = {C[0]:.2f}, z = {C[2]:.2f} mm): E_radial = E_axial = "
+                 f"{Em:g} MPa, E_hoop = E_m + E0 = {E2:g} MPa; the fibril's tension-only switch "
+                 "and large-strain form are linearised (hoop compression is as stiff as "
+                 "tension)")
+    return name
+
+
 def _frpve(d: _Deck, b):
     from msfe.fe.materials import get
 
     mat = get(b.material)
     pv = mat.check(b.params, f"block {b.name!r}")
     form, p = frpve_matrix(b)
+    if (d.ccx and b.material == "frpve_meniscus" and form == "neo_hookean"
+            and float(p["E_eps"]) == 0.0 and int(p.get("n_secondary", 7)) == 0
+            and float(p.get("rho_surface", 1.0)) == 1.0 and float(p.get("rho_bone", 1.0)) == 1.0
+            and float(p["D"]) == 1.0 and b.permeability is None):
+        return _hoop_orthotropic(d, b, p)
     if d.ccx:
         if form == "wilson2006":
             E, nu, what = wilson_small_strain(b, p, target="CalculiX")

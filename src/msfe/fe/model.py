@@ -195,6 +195,12 @@ class SolverOptions:
     etol: float | None = 1e-6  # energy |dx . R| of the last correction / of the first; None: off
     dtol: float | None = 1e-3  # |dx| of the last correction / |x - x_start|; None: off
     predictor: bool = True  # linearised predictor for prescribed increments (see solver)
+    # start each increment (after the first of a step) from the last increment's change
+    # extrapolated linearly, x_n + (x_n - x_n-1) dt / dt_prev (Abaqus's default for static
+    # steps): under a smooth load history the bodies start where they are going instead of
+    # where they were (a prescribed flexion then does not drive the femur rigidly into the
+    # tibia); a failed start is retried from the plain start before a cut-back
+    extrapolate: bool = False
     max_iter: int = 15
     line_search: bool = True
     ls_tol: float = 0.9

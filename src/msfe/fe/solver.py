@@ -66,7 +66,7 @@ def _norms(system: System, R: np.ndarray):
 
 
 def newton(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary: RunSummary,
-           step: int):
+           step: int, guess=None):
     """One increment; returns (ok, x, evaluation, reactions, IncrementLog).
 
     Converged when the force and volume residual norms are below their tolerances and,
@@ -76,6 +76,15 @@ def newton(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary: RunSu
     """
     opt = system.model.options
     saved = _interaction_states(system)
+    if guess is not None:  # extrapolated start (SolverOptions.extrapolate)
+        x_g = guess.copy()
+        system.prescribe(x_g, t)
+        out = _iterate(system, lin, x, x_g, xn, hist, dt, t, summary, step)
+        if out[0]:
+            return out
+        # e.g. at contact onset, where the last increment's motion does not go on: retry
+        # from the plain start before cutting back
+        _restore_states(system, saved)
     if opt.predictor:
         x_pred = _predict(system, lin, x, xn, hist, dt, t, summary)
         if x_pred is not None:
@@ -310,12 +319,16 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             dt = dt_state if (dt_state is not None and si == start_step) else step.dt
             dt_state = None
             n_inc = 0
+            x_prev, dt_prev = None, None  # the step's last increment, for extrapolation
             while t < step.t_end - 1e-12 * max(1.0, abs(step.t_end)):
                 dt_try = min(dt, step.t_end - t)
                 if step.t_end - (t + dt_try) < 1e-3 * dt_try:
                     dt_try = step.t_end - t
+                guess = None
+                if opt.extrapolate and x_prev is not None:
+                    guess = x + (x - x_prev) * (dt_try / dt_prev)
                 ok, x_new, ev, react, ilog = newton(system, lin, x, x, hist, dt_try, t + dt_try,
-                                                    summary, si)
+                                                    summary, si, guess)
                 summary.logs.append(ilog)
                 if not ok:
                     summary.cutbacks += 1
@@ -326,6 +339,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                         raise ConvergenceError(_diagnosis(system, step, t, dt_try, ilog, ev))
                     continue
                 t = t + dt_try
+                x_prev, dt_prev = x, dt_try
                 x, hist = x_new, ev.hist
                 for inter in system.interactions:
                     if hasattr(inter, "commit"):

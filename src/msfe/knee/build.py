@@ -72,6 +72,7 @@ def shapes(rec: dict) -> dict:
     fem = geo.Femur(
         R0=r["femur.radius"], t=r["femur.thickness"], rho_f=r["femur.frontal_radius"],
         xc=r["femur.condyle_centre_x"], hw=r["femur.condyle_half_width"],
+        hw_out=r.get("femur.condyle_outer_half_width"),
         th_post=d2r(r["femur.theta_posterior_deg"]), th_notch=d2r(r["femur.theta_notch_deg"]),
         th_ant=d2r(r["femur.theta_anterior_deg"]), blend=d2r(r["femur.blend_deg"]),
         g=r["femur.groove_depth"], s_g=r["femur.groove_width"],

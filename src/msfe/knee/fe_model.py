@@ -68,14 +68,24 @@ DAMPING = (1.0, 1.0, 1.0, 1000.0, 1000.0, 1000.0)
 # search in early stance; p at zero gap is eps h CONTACT_SMOOTH / 8 (~0.07 MPa), so points
 # within ~h CONTACT_SMOOTH / 2 of touching count toward the contact area: assumption
 CONTACT_SMOOTH = 1e-3
-KNEE_OPTIONS = SolverOptions(rtol=1e-4, etol=None, dtol=None)
+# extrapolate: each increment starts from the last one's motion carried on (Abaqus's
+# default for static steps); under the stance's fast flexion (up to ~140 deg/s) a plain
+# start rotates the femur rigidly into the tibia and menisci (first residuals of 1e4 N)
+KNEE_OPTIONS = SolverOptions(rtol=1e-4, etol=None, dtol=None, extrapolate=True)
 HORN_STIFFNESS = 2000.0  # N/mm per horn and direction, split over its nodes: assumption (part H)
 
-# the stated elastic set used when no material set is given: neo-Hookean, assumption
-# (instantaneous-like moduli; docs/theory.md part H); FRPVE sets come from material_library
+# the stated elastic set used when no material set is given (docs/theory.md part H): the
+# cartilage neo-Hookean with instantaneous-like moduli (assumption); the menisci
+# transversely stiff as in the linear transversely isotropic knee models (E 20 MPa radial
+# and axial, 140 MPa circumferential, Donahue et al. 2002, 2003 and the models after them):
+# a neo-Hookean matrix (E_m 20 MPa) with an elastic, tension-only circumferential fibril
+# (FRPVE meniscus with E_eps = 0, E0 = 120 MPa). An isotropic meniscus carries no hoop
+# load, is squeezed out from under the condyle and its thin inner edge crushed (the coarse
+# stance stopped 0.02 s in with J = 0.70 there); FRPVE sets come from material_library
 ELASTIC_ASSUMED = {
     "cartilage": ("neo_hookean", {"E": 15.0, "nu": 0.45}, None),
-    "meniscus": ("neo_hookean", {"E": 20.0, "nu": 0.45}, None),
+    "meniscus": ("frpve_meniscus", {"E_m": 20.0, "nu_m": 0.45, "E0": 120.0, "E_eps": 0.0,
+                                    "eta": 1.0, "D": 1.0, "n_secondary": 0}, None),
 }
 
 CONTACT_PAIRS = (  # name, slave, master

@@ -119,8 +119,10 @@ class Femur:
     w(theta) = 1 on the condyles, 0 on the trochlea, smoothstep over theta_notch +- blend:
     each condyle is convex in the coronal plane (radius rho_f) and the outer edges keep
     falling off over the trochlea, whose sulcus is a Gaussian groove of depth g.
-    Cartilage: x in [-(xc + hw), xc + hw], theta in [theta_post, theta_ant], minus the
-    intercondylar notch |x| < xc - hw for theta < theta_notch; thickness t radial.
+    Cartilage: x in [-(xc + hw_out), xc + hw_out], theta in [theta_post, theta_ant], minus
+    the intercondylar notch |x| < xc - hw for theta < theta_notch; thickness t radial.
+    hw_out (default hw): the condyles' outer (medial / lateral) half-width, so that the
+    cartilage can reach past the menisci while the notch keeps its width.
     """
 
     R0: float
@@ -134,6 +136,11 @@ class Femur:
     blend: float
     g: float
     s_g: float
+    hw_out: float | None = None
+
+    @property
+    def hw_o(self) -> float:
+        return self.hw if self.hw_out is None else self.hw_out
 
     def w(self, th):
         return 1.0 - smoothstep((th - (self.th_notch - self.blend)) / (2 * self.blend))
@@ -155,7 +162,7 @@ class Femur:
 
     @property
     def x_breaks(self):
-        a, b = self.xc - self.hw, self.xc + self.hw
+        a, b = self.xc - self.hw, self.xc + self.hw_o
         return np.array([-b, -a, a, b])
 
     def lower_surface_y(self, x, z, flex_rad: float, dy: float, offset: float = 0.0):
@@ -277,8 +284,8 @@ class Meniscus:
     height h(r) = h_in + (h_out - h_in) (r - r_in) / (r_out - r_in), lowered where needed to
     stay a radial distance gap outside the femoral articular surface at the start pose, and
     by the edge relief c(x) = clip(d + w, 0, w)^2 / (2 rho) below the femoral condyle's
-    medial and lateral cartilage edges, d = ||x| - xc| - hw the distance outside the nearer
-    edge: the meniscus falls away from the condyle over its last w mm and stays w^2 / (2 rho)
+    medial and lateral cartilage edges, d = max(|x| - (xc + hw_out), xc - hw - |x|) the
+    distance outside the nearer edge: the meniscus falls away from the condyle over its last w mm and stays w^2 / (2 rho)
     below the extended surface beyond, so the edge of the condylar cartilage (a corner) does
     not bear on the meniscus (docs/theory.md part G).
     """
@@ -321,7 +328,8 @@ class Meniscus:
     def edge_relief(self, x):
         if self.relief_w <= 0.0:
             return np.zeros_like(np.asarray(x, float))
-        d = np.abs(np.abs(x) - self.femur.xc) - self.femur.hw
+        f, ax = self.femur, np.abs(x)
+        d = np.maximum(ax - (f.xc + f.hw_o), (f.xc - f.hw) - ax)
         return np.clip(d + self.relief_w, 0.0, self.relief_w) ** 2 / (2.0 * self.relief_rho)
 
     def _integrate(self, density) -> float:

@@ -70,6 +70,7 @@ SCHEMA = {
         "frontal_radius": (F, 5.0, 500.0, True),
         "condyle_centre_x": (F, 1.0, 60.0, True),
         "condyle_half_width": (F, 1.0, 40.0, True),
+        "condyle_outer_half_width": (F, 1.0, 60.0, False),
         "theta_posterior_deg": (F, -170.0, 0.0, True),
         "theta_notch_deg": (F, -90.0, 90.0, True),
         "theta_anterior_deg": (F, 0.0, 170.0, True),
