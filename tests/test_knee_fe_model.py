@@ -35,3 +35,19 @@ def test_knee_model_sets_up(model):
     # the tibial bone is fixed in all three directions
     tib = knee.mesh.node_sets["tibial_bone"]
     assert np.isin(3 * tib, s.fixed).all() and np.isin(3 * tib + 1, s.fixed).all()
+
+
+def test_msfe_solve_settings_differ_from_the_exported_model_only_where_stated(model):
+    """ramp_prestrain (msfe's own solve) softens the contact penalty to KNEE_PENALTY and the
+    knee's solver options extrapolate; the plain model (what the exporters write) keeps the
+    Contact default, since CalculiX's penalty is not augmented."""
+    from msfe.fe.contact import Contact
+    from msfe.knee.fe_model import KNEE_OPTIONS, KNEE_PENALTY
+
+    knee, plain = model
+    lh = LoadHistory.from_hdf5(FE_MODELS / "gait" / "default_loads.h5")
+    own, _ = knee_model(knee, lh, ramp_prestrain=True)
+    default = Contact("x", slave="a", master="b").penalty
+    assert {i.penalty for i in plain.interactions if isinstance(i, Contact)} == {default}
+    assert {i.penalty for i in own.interactions if isinstance(i, Contact)} == {KNEE_PENALTY}
+    assert KNEE_PENALTY < default and own.options.extrapolate and KNEE_OPTIONS.extrapolate

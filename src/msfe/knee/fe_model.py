@@ -72,6 +72,12 @@ CONTACT_SMOOTH = 1e-3
 # default for static steps); under the stance's fast flexion (up to ~140 deg/s) a plain
 # start rotates the femur rigidly into the tibia and menisci (first residuals of 1e4 N)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, etol=None, dtol=None, extrapolate=True)
+# contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
+# is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
+# lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
+# t = 0.306 s instead of 0.288 s). The exported decks keep the default, since CalculiX's
+# penalty is not augmented (its penetration is p / K)
+KNEE_PENALTY = 1.0
 HORN_STIFFNESS = 2000.0  # N/mm per horn and direction, split over its nodes: assumption (part H)
 
 # the stated elastic set used when no material set is given (docs/theory.md part H): the
@@ -230,7 +236,8 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
     cancel the ligament prestrain load at t = 0 and fade out over the first step, the
     femur closes the start gap displacement-controlled over its first half (uy, then
     released), the patella is held over the first step, the tension-only ligaments switch C1
-    (LIGAMENT_SMOOTH). False: the loads as given (what the exporters write). damping: six
+    (LIGAMENT_SMOOTH), the contact penalty factor KNEE_PENALTY. False: the loads as given
+    (what the exporters write). damping: six
     dashpot coefficients for the femur's and the patella's load-controlled DOFs (e.g.
     DAMPING; None: none). patella_load: "insertion" applies F_patella at the knee's
     quadriceps insertion on the patella (recipe patella.quadriceps_insertion), a dead force
@@ -349,8 +356,9 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
         from msfe.fe.stabilize import RPDamping
 
         inter += [RPDamping(f"{b}_damping", b, tuple(damping)) for b in ("femur", "patella")]
-    inter += [Contact(n, slave=s, master=m, smooth=CONTACT_SMOOTH) for n, s, m in CONTACT_PAIRS
-              if s in mesh.surfaces and m in mesh.surfaces]
+    pen = {"penalty": KNEE_PENALTY} if ramp_prestrain else {}
+    inter += [Contact(n, slave=s, master=m, smooth=CONTACT_SMOOTH, **pen)
+              for n, s, m in CONTACT_PAIRS if s in mesh.surfaces and m in mesh.surfaces]
     dt = float(np.min(np.diff(t_h))) * frames_per_increment if len(t_h) > 1 else T_CONTACT
     steps = [Step("contact", T_CONTACT, T_CONTACT / 4), Step("first_frame", t2, T_CONTACT / 4),
              Step("stance", t_end, dt)]
