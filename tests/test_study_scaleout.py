@@ -81,10 +81,10 @@ def test_resume_skips_a_finished_trial(tmp_path):
 
 
 def test_a_partial_trial_resumes_from_its_last_increment(tmp_path):
-    """The coarse knee converges a few increments of its first step before the step falls
-    below dt_min = 0.02 s (two today, t = 0.025 and 0.05 s); resume continues from the
-    last one with those kept."""
-    s = spec(tmp_path, "normal", solver={}, dt_min=0.02)
+    """With 4 Newton iterations per solve the coarse knee converges a few increments of its
+    first step before the step falls below dt_min = 0.02 s (two today, t = 0.025 and
+    0.05 s); resume continues from the last one with those kept."""
+    s = spec(tmp_path, "normal", solver={"max_iter": 4}, dt_min=0.02)
     lines0 = []
     first = run_trial(s, progress=lines0.append)
     if first["status"] != "failed" or first["increments"] == 0:
