@@ -410,3 +410,20 @@ def test_meniscal_edge_relief_follows_its_formula():
     lowered = men.top_y(xm, zm, R) - on.top_y(xm, zm, R)
     ref = np.minimum(h, fem - bot) - np.minimum(h, fem - on.edge_relief(xm) - bot)
     assert np.allclose(lowered, ref, atol=1e-12) and lowered.max() > 0.5
+
+
+def test_condyle_outer_half_width_sets_the_cartilage_edges(coarse):
+    """femur.condyle_outer_half_width: the condylar cartilage spans xc - hw .. xc + hw_o on
+    each side (21 and 12 mm about xc = 22 in the default knee), the notch keeps 2 (xc - hw)."""
+    rec = load_recipe(COARSE)
+    xc, hw, ho = (rec[f"femur.{k}"] for k in ("condyle_centre_x", "condyle_half_width",
+                                               "condyle_outer_half_width"))
+    m = coarse.mesh
+    for side, sgn in (("medial", 1.0), ("lateral", -1.0)):
+        x = sgn * m.nodes[m.surface_node_set(f"femoral_articular_{side}"), 0]
+        assert abs(x.max() - (xc + ho)) < 1e-9
+    # below the trochlea the notch is free of cartilage
+    F = m.nodes[m.node_sets["femoral_articular"]]
+    distal = F[F[:, 1] < -21.0]  # distal condyles only (the trochlea starts at 20 deg)
+    assert len(distal) > 10 and np.abs(distal[:, 0]).min() >= xc - hw - 1e-9
+    assert ho > hw
