@@ -181,6 +181,14 @@ class Control:
         return val
 
 
+def _check_covers(amp, t_end: float, what: str) -> None:
+    """Refuse an amplitude table that ends (or starts) inside the analysis 0..t_end;
+    what: the message head with {} where the amplitude's name goes."""
+    if amp is not None and not amp.covers(0.0, t_end):
+        raise ModelError(f"{what.format(repr(amp.name))} covers t = {amp.time[0]}.."
+                         f"{amp.time[-1]} s but the analysis runs 0..{t_end} s; extend the table")
+
+
 @dataclass
 class RPData:
     name: str
@@ -294,11 +302,7 @@ class Rigid:
                 if it.dof in store:
                     raise ModelError(f"{where}: DOF {it.dof!r} has two of {kind}s; give one")
                 amp = it.amplitude
-                if amp is not None and not amp.covers(0.0, t_end):
-                    raise ModelError(
-                        f"{where}: amplitude {amp.name!r} of DOF {it.dof!r} covers "
-                        f"t = {amp.time[0]}..{amp.time[-1]} s but the analysis runs 0..{t_end} s; "
-                        "extend the table")
+                _check_covers(amp, t_end, f"{where}: amplitude {{}} of DOF {it.dof!r}")
                 store[it.dof] = (float(it.value), amp)
                 if kind == "prescription":
                     u = getattr(it, "until", None)
@@ -347,10 +351,8 @@ class Rigid:
                 if not np.isfinite(pl.value):
                     raise ModelError(f"{where}: value {pl.value} must be finite (N)")
                 amp = pl.amplitude
-                if amp is not None and m.steps and not amp.covers(0.0, t_end):
-                    raise ModelError(f"{where}: amplitude {amp.name!r} covers t = {amp.time[0]}.."
-                                     f"{amp.time[-1]} s but the analysis runs 0..{t_end} s; "
-                                     "extend the table")
+                if m.steps:
+                    _check_covers(amp, t_end, f"{where}: amplitude {{}}")
                 dof = int(self.sdofs[r.points[pl.point]][("ux", "uy", "uz").index(pl.dof)])
                 out.append((dof, float(pl.value), amp))
         return out
