@@ -107,6 +107,9 @@ def test_non_converging_step_stops_with_diagnosis_and_keeps_converged_increments
     assert "crush" in msg and "dt_min" in msg and "element" in msg
     r = read_results(path)
     assert len(r["time"]) >= 2 and np.all(np.diff(r["time"]) > 0)
+    # the run's summary up to the stop travels with the error (benchmarks read it)
+    summ = err.value.summary
+    assert summ.increments == len(r["time"]) and summ.cutbacks > 0 and summ.seconds > 0
 
 
 def test_xdmf_export_reads_back(tmp_path, monkeypatch):

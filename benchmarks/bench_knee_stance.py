@@ -1,0 +1,120 @@
+"""Benchmark: the knee's FE stage as the study runs it (light contact, first frame, stance).
+
+Builds the trial model exactly as `msfe run` does (msfe.studies.trial.build_trial_model:
+the knee at the first frame's flexion, the stated elastic set, damping, KNEE_OPTIONS) for
+the coarse default knee (default) or the paper-sized one (--fine), solves until the end of
+stance, a stop (ConvergenceError) or --max-seconds of wall time, and reports: wall time,
+model time reached and the share of stance, increments / Newton iterations / cut-backs
+per step, iterations per increment, the time split (element + interaction assembly,
+contact alone, linear solves, the rest), peak memory. Goals (issue #8): full stance of the
+paper-sized knee < 30 min, coarse < 2 min on this 2-core machine.
+Prints the figures and writes benchmarks/results/bench_knee_stance[_fine].json.
+Run: python benchmarks/bench_knee_stance.py [--fine] [--max-seconds S]
+"""
+
+import _thread
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from msfe.fe import contact as contact_mod  # noqa: E402
+from msfe.fe.solver import ConvergenceError, solve  # noqa: E402
+from msfe.studies.trial import TrialSpec, build_trial_model  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fine", action="store_true", help="the paper-sized default knee (~31k hex8)")
+    ap.add_argument("--max-seconds", type=float, default=None,
+                    help="stop the solve after this wall time (a partial measurement)")
+    args = ap.parse_args()
+    name = "default_knee" if args.fine else "default_knee_coarse"
+    spec = TrialSpec(subject="", trial="normal", knee=str(ROOT / "fe_models" / name / "knee.toml"),
+                     loads=str(ROOT / "fe_models" / "gait" / "default_loads.h5"),
+                     out=tempfile.mkdtemp(prefix="bench_knee_stance_"))
+    t0 = time.perf_counter()
+    knee, full, loads, model, info = build_trial_model(spec)
+    t_build = time.perf_counter() - t0
+
+    # contact time alone: wrap Contact.evaluate (measurement only)
+    contact_s = [0.0]
+    orig = contact_mod.Contact.evaluate
+
+    def timed(self, *a, **k):
+        c0 = time.perf_counter()
+        try:
+            return orig(self, *a, **k)
+        finally:
+            contact_s[0] += time.perf_counter() - c0
+
+    contact_mod.Contact.evaluate = timed
+    timer = None
+    if args.max_seconds:  # a KeyboardInterrupt in the main thread ends the solve cleanly
+        timer = threading.Timer(args.max_seconds, _thread.interrupt_main)
+        timer.start()
+    h5 = str(Path(spec.out) / "results.h5")
+    status, diagnosis, t1 = "done", "", time.perf_counter()
+    try:
+        summary = solve(model, h5)
+    except ConvergenceError as exc:
+        summary, status, diagnosis = exc.summary, "stopped", str(exc)[:300]
+    except KeyboardInterrupt:
+        summary, status = None, "time budget"
+    finally:
+        if timer is not None:
+            timer.cancel()
+        contact_mod.Contact.evaluate = orig
+    wall = time.perf_counter() - t1
+
+    from msfe.fe.results import read_results
+
+    r = read_results(h5)
+    t_stance0, t_end = info.times["stance"]
+    t_reached = float(r["time"][-1]) if len(r["time"]) else 0.0
+    out = {
+        "knee": name, "elements": int(knee.mesh.n_elements), "dofs_nodes": int(knee.mesh.n_nodes),
+        "status": status, "diagnosis": diagnosis,
+        "build_s": round(t_build, 2), "solve_wall_s": round(wall, 1),
+        "t_reached_s": t_reached, "stance_reached_s": max(t_reached - t_stance0, 0.0),
+        "stance_fraction": max(t_reached - t_stance0, 0.0) / (t_end - t_stance0),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "goal_s": 1800 if args.fine else 120,
+    }
+    steps = np.asarray(r["step"]) if len(r["time"]) else np.zeros(0, int)
+    out["increments_per_step"] = {s.name: int(np.sum(steps == k)) for k, s in enumerate(model.steps)}
+    if summary is not None:
+        its = [len(lg.residuals) - 1 for lg in summary.logs if lg.converged]
+        out.update({
+            "increments": summary.increments, "newton_iterations": summary.iterations,
+            "cutbacks": summary.cutbacks,
+            "iterations_per_increment_mean": round(float(np.mean(its)), 2) if its else None,
+            "iterations_per_increment_max": int(max(its)) if its else None,
+            "time_split_s": {
+                "assembly_incl_interactions": round(summary.time_assembly, 1),
+                "contact": round(contact_s[0], 1),
+                "linear_solve": round(summary.time_solve, 1),
+                "other": round(wall - summary.time_assembly - summary.time_solve, 1),
+            },
+        })
+    print(json.dumps(out, indent=2))
+    res = ROOT / "benchmarks" / "results" / f"bench_knee_stance{'_fine' if args.fine else ''}.json"
+    res.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {res}; wall {wall:.0f} s vs goal {out['goal_s']} s "
+          f"(ratio {wall / out['goal_s']:.2f}), stance reached {100 * out['stance_fraction']:.1f} %")
+
+
+if __name__ == "__main__":
+    main()
