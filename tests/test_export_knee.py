@@ -93,6 +93,22 @@ def test_export_command_writes_every_format(tmp_path, capsys):
     m = meshio.read(tmp_path / "vtu.vtu")
     assert "nset:femoral_bone" in m.point_data and "block" in m.cell_data
     assert "approximated" in capsys.readouterr().out
+
+
+def test_export_refuses_a_study_whose_first_trial_gives_ms_inputs(tmp_path, capsys):
+    """A recipe folder whose study.toml starts with an MS-input trial has no LoadHistory
+    file to export with: refused with the fix (--loads), never the bundled loads."""
+    import shutil
+
+    shutil.copy(RECIPE, tmp_path / "knee.toml")
+    (tmp_path / "study.toml").write_text(
+        '[study]\nname = "s"\nknee = "knee.toml"\nreference = "normal"\nout = "out"\n'
+        '[[trials]]\nname = "normal"\n[trials.ms]\nsource = "opensim"\n')
+    out = tmp_path / "k.inp"
+    assert main(["export", str(tmp_path / "knee.toml"), "--format", "abaqus",
+                 "--out", str(out)]) == 1
+    msg = capsys.readouterr().out
+    assert "gives MS inputs" in msg and "--loads" in msg and not out.exists()
     assert main(["export", str(RECIPE), "--format", "febio", "--out", str(tmp_path / "x.feb"),
                  "--run-ccx"]) == 2
     # the bundled FRPVE set is marked incomplete: refused with the reason, no deck written

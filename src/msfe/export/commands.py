@@ -39,6 +39,13 @@ def default_loads(recipe) -> str:
         trials = data.get("trials", [])
         if trials and "loads" in trials[0]:
             return str((folder / trials[0]["loads"]).resolve())
+        if trials and "ms" in trials[0]:
+            from msfe.export.deck import ExportError
+
+            raise ExportError(
+                f"{study}: the first trial ({trials[0].get('name', '?')!r}) gives MS inputs, not "
+                "a LoadHistory file; run the study (msfe run) to make <out>/<trial>/loads.h5, "
+                "then pass it with --loads")
     return str(Path(__file__).resolve().parents[3] / "fe_models" / "gait" / "default_loads.h5")
 
 
@@ -60,8 +67,8 @@ def run(args) -> int:
     if args.run_ccx and args.flavour != "calculix":
         print("msfe export: --run-ccx needs --format abaqus --flavour calculix")
         return 2
-    loads_path = args.loads or default_loads(args.model)
     try:
+        loads_path = args.loads or default_loads(args.model)
         loads = _load_history(loads_path)
         from msfe.knee.fe_model import knee_at_first_frame
 
