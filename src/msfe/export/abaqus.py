@@ -32,6 +32,7 @@ from msfe.export.deck import (
     id_lines,
     num,
     p_wave_modulus,
+    point_load_node,
 )
 from msfe.fe.model import Amplitude, Model
 
@@ -101,7 +102,6 @@ class _Deck:
         self.poro = any(b.permeability is not None for b in model.blocks) and not self.ccx
         self.fixed_ends: list[int] = []
         self.frpve_blocks: list = []  # (block, n_history): initial SDVs written after sections
-        self.orientations: list = []  # (name, point on the vertical hoop axis)
         self.ratio_blocks: list = []  # blocks needing an initial void ratio
 
     def w(self, *lines: str):
@@ -223,13 +223,14 @@ def _materials(d: _Deck):
                               "frpve, frpve_meniscus")
         if b.permeability is not None and not d.ccx:
             _permeability(d, b)
+        section = f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}"
         if orient is not None:
-            C = d.orientations[-1][1]
+            name, C = orient
             # cylindrical: a and b on the axis (here vertical through C); 1 radial, 2 hoop
-            d.w(f"*ORIENTATION, NAME={orient}, SYSTEM=CYLINDRICAL",
+            d.w(f"*ORIENTATION, NAME={name}, SYSTEM=CYLINDRICAL",
                 ", ".join(num(v) for v in (*C, C[0], C[1] + 1.0, C[2])))
-        d.w(f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}"
-            + (f", ORIENTATION={orient}" if orient is not None else ""))
+            section += f", ORIENTATION={name}"
+        d.w(section)
 
 
 def _neo_hooke(d: _Deck, E: float, nu: float):
@@ -331,12 +332,13 @@ def hoop_axis(d: _Deck, b) -> np.ndarray:
     return C
 
 
-def _hoop_orthotropic(d: _Deck, b, p) -> str:
+def _hoop_orthotropic(d: _Deck, b, p) -> tuple[str, np.ndarray]:
     """An elastic-fibril FRPVE meniscus (E_eps = 0) for CalculiX: linear transversely
     isotropic about the hoop direction in a cylindrical *ORIENTATION about the meniscus's
     vertical axis (1 radial, 2 hoop, 3 axial): E1 = E3 = E_m, E2 = E_m + E0 (the fibril adds
     E0 along the hoop in small strain: rho D E0 with rho = D = 1 and no secondary fibrils),
-    nu13 = nu21 = nu23 = nu_m, G = E_m / (2 (1 + nu_m)). Returns the orientation name."""
+    nu13 = nu21 = nu23 = nu_m, G = E_m / (2 (1 + nu_m)). Returns the orientation's name and
+    a point on its axis."""
     Em, nu, E0 = float(p["E_m"]), float(p["nu_m"]), float(p["E0"])
     E2 = Em + E0
     nu12 = nu * Em / E2  # nu_12 / E_1 = nu_21 / E_2 with nu_21 = nu_m (hoop load, radial contraction)
@@ -346,14 +348,13 @@ def _hoop_orthotropic(d: _Deck, b, p) -> str:
     d.w("*ELASTIC, TYPE=ENGINEERING CONSTANTS",
         ", ".join(num(v) for v in (Em, E2, Em, nu12, nu, nu, G, G)),
         num(G))
-    d.orientations.append((name, C))
     d.rep.approx(f"block {b.name!r}: FRPVE meniscus with elastic fibrils (E_eps = 0) written "
                  f"for CalculiX as linear transversely isotropic about the hoop (cylindrical "
                  f"orientation about x = {C[0]:.2f}, z = {C[2]:.2f} mm): E_radial = E_axial = "
                  f"{Em:g} MPa, E_hoop = E_m + E0 = {E2:g} MPa; the fibril's tension-only switch "
                  "and large-strain form are linearised (hoop compression is as stiff as "
                  "tension)")
-    return name
+    return name, C
 
 
 def _frpve(d: _Deck, b):
@@ -489,13 +490,10 @@ def _reference_points(d: _Deck):
                 d.step_lines += [f"*CLOAD, AMPLITUDE={d.amp(ld.amplitude)}",
                                  f"{ref}, {RP_DOF[ld.dof]}, {num(ld.value)}"]
         for pl in rp.point_loads:  # dead force on the coupled attachment-point node
-            if pl.dof not in ("ux", "uy", "uz") or pl.point not in rp.points:
-                raise ExportError(f"reference point {rp.name!r}: point load on {pl.point!r} "
-                                  f"{pl.dof!r}: needs an attachment point and ux/uy/uz")
+            node, k = point_load_node(d.rep, rp, pl)
             if pl.value != 0.0:
-                node = d.rep.node_ids[f"rp:{rp.name}:{pl.point}"]
                 d.step_lines += [f"*CLOAD, AMPLITUDE={d.amp(pl.amplitude)}",
-                                 f"{node}, {RP_DOF[pl.dof]}, {num(pl.value)}"]
+                                 f"{node}, {k + 1}, {num(pl.value)}"]
         for pr in rp.prescribed:
             k = RP_DOF[pr.dof]
             line = f"{ref}, {k}, {k}, {num(pr.value)}"

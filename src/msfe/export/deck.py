@@ -101,6 +101,16 @@ def check_known_features(model: Model, writer: str):
                           "it would be dropped from the deck: extend msfe.export first")
 
 
+def point_load_node(rep, rp, pl) -> tuple[int, int]:
+    """(id of the attachment point's node in the written file, force component 0..2) of an
+    RPPointLoad of reference point rp; refused with the fix when it names no attachment
+    point or not a force DOF."""
+    if pl.dof not in ("ux", "uy", "uz") or pl.point not in rp.points:
+        raise ExportError(f"reference point {rp.name!r}: point load on {pl.point!r} {pl.dof!r}: "
+                          "needs one of the reference point's attachment points and ux/uy/uz")
+    return rep.node_ids[f"rp:{rp.name}:{pl.point}"], ("ux", "uy", "uz").index(pl.dof)
+
+
 def amplitudes_of(model: Model) -> list[Amplitude]:
     """Every distinct Amplitude object the model uses (loads, BCs, RP controls, planes)."""
     seen: dict[int, Amplitude] = {}

@@ -34,6 +34,7 @@ from msfe.export.deck import (
     amplitudes_of,
     check_known_features,
     num,
+    point_load_node,
 )
 from msfe.fe import hex8
 from msfe.fe.model import Amplitude, Model
@@ -465,15 +466,13 @@ def _point_loads(f: _Feb, loads):
     about the centre of mass with the current lever arm), as msfe does."""
     for rp in f.m.reference_points:
         for pl in rp.point_loads:
-            if pl.dof not in ("ux", "uy", "uz") or pl.point not in rp.points:
-                raise ExportError(f"reference point {rp.name!r}: point load on {pl.point!r} "
-                                  f"{pl.dof!r}: needs an attachment point and ux/uy/uz")
+            node, k = point_load_node(f.rep, rp, pl)
             if pl.value == 0.0:
                 continue
             name = f.names("set", f"RP_{rp.name}_{pl.point}")
-            f.new_sets[name] = np.array([f.rep.node_ids[f"rp:{rp.name}:{pl.point}"]])
+            f.new_sets[name] = np.array([node])
             v = np.zeros(3)
-            v["xyz".index(pl.dof[1])] = float(pl.value)
+            v[k] = float(pl.value)
             el = _sub(loads, "nodal_load", name=f"{rp.name}_{pl.point}_{pl.dof}",
                       type="nodal_force", node_set=name)
             _sub(el, "value", _vec(v), lc=f.curve(pl.amplitude))

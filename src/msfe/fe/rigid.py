@@ -269,6 +269,7 @@ class Rigid:
             rpd.slaves = np.concatenate([rpd.slaves, start + np.arange(len(pts))])
         self.sdofs = np.concatenate(sd).astype(np.int64) if sd else np.zeros((0, 3), np.int64)
         self.point_loads = self._point_loads(m, system)
+        self._pl_dofs = np.array([p[0] for p in self.point_loads], dtype=np.int64)
         self.a = np.concatenate(sa) if sa else np.zeros((0, 3))
         self.n = pt_dof
         self.is_slave = np.zeros(self.n, dtype=bool)
@@ -361,11 +362,8 @@ class Rigid:
         """(DOFs, values) of the point loads at time t, added to the external load vector:
         the reduction (J^T f and the geometric term from the slave forces) then carries
         them to the body, with their moment about the turned lever arm."""
-        if not self.point_loads:
-            return np.zeros(0, np.int64), np.zeros(0)
-        d = np.array([p[0] for p in self.point_loads], dtype=np.int64)
         v = np.array([p[1] * factor(p[2], t) for p in self.point_loads])
-        return d, v
+        return self._pl_dofs, v
 
     @staticmethod
     def _check_dirichlet(system, ids, where, label):
