@@ -179,7 +179,6 @@ def internal_forces(nodes, elements, u, E, nu):
     return f
 
 
-@pytest.mark.slow
 def test_two_layers_ccx_agrees_with_msfe(tmp_path):
     """Same mesh, same elastic material, same 1000 N: ccx (exported deck) and msfe's own
     solver agree on peak contact pressure and contact area within 5 %.

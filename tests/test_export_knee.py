@@ -200,12 +200,12 @@ def test_knee_decks_carry_the_load_history(knee_and_loads, tmp_path):
                 "RIGID_patella"]
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(ccx_executable() is None,
                     reason="CalculiX (ccx) not on PATH: apt-get install calculix-ccx")
 def test_knee_first_frame_loads_balanced_in_calculix(knee_and_loads, tmp_path):
     """Light contact, then the release to load control and the first stance frame's
-    femoral and patellar loads (~36 s): ccx converges with every card taken, and the
+    femoral and patellar loads (~40 s; in the default run: the issue asks for ccx on the
+    coarse knee in CI): ccx converges with every card taken, and the
     reactions under the tibial bone and at the fixed ligament / horn ends balance the
     applied reference-point forces."""
     knee, lh = knee_and_loads
