@@ -245,9 +245,11 @@ def test_node_fields(fine):
 
 def test_start_pose_gap_and_flexion(fine):
     rec = load_recipe(FINE)
-    gap, flex = rec["pose.gap"], np.deg2rad(rec["pose.flexion_deg"])
+    gap, flex = rec["pose.gap"], geo.flexion_angle(rec["pose.flexion_deg"])
     o, R = fine.frames["femur"]
     assert np.allclose(R, geo.rot_x(flex))
+    # knee flexion turns the femur's y (toward the hip) posteriorly in the tibial frame
+    assert R[2, 1] < 0 and flex < 0
     assert np.allclose(fine.reference_points["femur"], o)
     assert np.allclose(fine.reference_points["patella"], o)
     from msfe.knee.build import shapes
@@ -424,6 +426,6 @@ def test_condyle_outer_half_width_sets_the_cartilage_edges(coarse):
         assert abs(x.max() - (xc + ho)) < 1e-9
     # below the trochlea the notch is free of cartilage
     F = m.nodes[m.node_sets["femoral_articular"]]
-    distal = F[F[:, 1] < -21.0]  # distal condyles only (the trochlea starts at 20 deg)
+    distal = F[F[:, 1] < -20.0]  # distal condyles only (the trochlea starts at 20 deg)
     assert len(distal) > 10 and np.abs(distal[:, 0]).min() >= xc - hw - 1e-9
     assert ho > hw

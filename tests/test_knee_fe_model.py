@@ -51,3 +51,40 @@ def test_msfe_solve_settings_differ_from_the_exported_model_only_where_stated(mo
     assert {i.penalty for i in plain.interactions if isinstance(i, Contact)} == {default}
     assert {i.penalty for i in own.interactions if isinstance(i, Contact)} == {KNEE_PENALTY}
     assert KNEE_PENALTY < default and own.options.extrapolate and KNEE_OPTIONS.extrapolate
+
+
+def test_menisci_and_tibiae_see_the_trochlear_cartilage_too(model):
+    """At full extension (the 5 deg start pose turned back by 5 deg), the femur 0.3 mm down
+    and slid 3 mm forward, the anterior menisci and tibiae meet the femoral cartilage in
+    front of the line where the condylar zones end (theta_notch = 20 deg): 99 % of the
+    meniscal and tibial contact nodes within 1 mm of the femoral cartilage find a master
+    facet (the rest at the cartilage's outer edges); with the condyles alone as masters
+    62 % did, and the trochlea went into the menisci unseen."""
+    from scipy.spatial import cKDTree
+
+    from msfe.fe.contact import Contact
+    from msfe.fe.rigid import rotation
+
+    knee, m = model
+    s = System(m)
+    x, _ = s.initial_state()
+    mesh = knee.mesh
+    fem = np.unique(mesh.elements[mesh.element_sets["femoral_cartilage"]])
+    a = mesh.nodes[fem] - np.asarray(knee.reference_points["femur"])
+    u = np.array([0.0, -0.3, 3.0]) + a @ rotation([np.deg2rad(5.0), 0.0, 0.0]).T - a
+    x[(3 * fem[:, None] + np.arange(3)).ravel()] = u.ravel()
+    xc = mesh.nodes + x[: 3 * mesh.n_nodes].reshape(-1, 3)
+    F = xc[mesh.face_nodes("femoral_articular")]  # (nf, 4, 3), sampled 6 x 6 per face
+    q = np.linspace(-1.0, 1.0, 6)
+    S, T = (v.ravel() for v in np.meshgrid(q, q))
+    N = 0.25 * np.stack([(1 - S) * (1 - T), (1 + S) * (1 - T), (1 + S) * (1 + T), (1 - S) * (1 + T)], 1)
+    tree = cKDTree(np.einsum("qa,fak->fqk", N, F).reshape(-1, 3))
+    near, found = 0, 0
+    for inter in s.interactions:
+        if not (isinstance(inter, Contact) and inter.name[:3] in ("tf_", "fm_")):
+            continue
+        g, _, _ = inter.nodal(s, x)
+        close = tree.query(xc[inter.slave_nodes])[0] < 1.0
+        near += int(close.sum())
+        found += int(np.isfinite(g[close]).sum())
+    assert near > 150 and found / near > 0.97, (found, near)

@@ -86,7 +86,7 @@ def shapes(rec: dict) -> dict:
             ks=r[p + "curvature_sagittal"], kf=r[p + "curvature_frontal"],
             t0=r[p + "thickness"], taper=r[p + "taper"],
         )
-    flex = d2r(r["pose.flexion_deg"])
+    flex = geo.flexion_angle(r["pose.flexion_deg"])  # the femur's rotation about +x
     gap = r["pose.gap"]
     dy, contact = femur_offset(fem, [out["plateau_medial"], out["plateau_lateral"]], flex, gap)
     out["patella"] = geo.Patella(
@@ -239,8 +239,7 @@ def build_knee(
     """
     sh = shapes(rec)
     fem = sh["femur"]
-    flex = np.deg2rad(rec["pose.flexion_deg"])
-    R = geo.rot_x(flex)
+    R = geo.rot_x(geo.flexion_angle(rec["pose.flexion_deg"]))
     t = np.array([0.0, sh["pose"]["femur_dy"], 0.0])
 
     parts: dict[str, tuple[LayeredPart, np.ndarray, np.ndarray]] = {}

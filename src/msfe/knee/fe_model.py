@@ -15,8 +15,8 @@ frictionless contact pairs, and the paper's three steps:
   3. "stance"      then the stance phase at the LoadHistory's own time scale.
 
 Femur: forces F_femur (x, y, z) and moments M_femur about y (internal-external) and z
-(varus-valgus) load-controlled, the rotation about x prescribed as the flexion change
-from the recipe's start pose (rad). Patella: F_patella and all of M_patella. Loads are
+(varus-valgus) load-controlled, the rotation about x prescribed as minus the flexion
+change from the recipe's start pose (rad; geometry.flexion_angle). Patella: F_patella and all of M_patella. Loads are
 in the tibial FEA frame (the model's global frame); msfe's moments act about the femoral
 reference point, which is where both reference points start.
 """
@@ -42,6 +42,7 @@ from msfe.fe.model import (
     ramp,
 )
 from msfe.fe.springs import Fixed, Node, RPPoint, Spring, Springs
+from msfe.knee.geometry import flexion_angle
 
 T_CONTACT = 0.1  # s, duration of each of the two preparatory steps
 LIGHT_FORCE = 20.0  # N, compressive axial force of the light-contact step
@@ -94,11 +95,16 @@ ELASTIC_ASSUMED = {
                                     "eta": 1.0, "D": 1.0, "n_secondary": 0}, None),
 }
 
+# The tibiofemoral and meniscofemoral masters are the whole femoral articular surface: the
+# condylar zones end where the trochlea begins (theta_notch_deg), and a meniscus or tibial
+# point that reaches past that line (near extension, or with the femur slid forward) must
+# still meet cartilage; with the condyles alone as masters the trochlea went into the
+# anterior menisci unseen (docs/theory.md part H section 5)
 CONTACT_PAIRS = (  # name, slave, master
-    ("tf_medial", "tibial_articular_medial", "femoral_articular_medial"),
-    ("tf_lateral", "tibial_articular_lateral", "femoral_articular_lateral"),
-    ("fm_medial", "meniscus_medial_femoral", "femoral_articular_medial"),
-    ("fm_lateral", "meniscus_lateral_femoral", "femoral_articular_lateral"),
+    ("tf_medial", "tibial_articular_medial", "femoral_articular"),
+    ("tf_lateral", "tibial_articular_lateral", "femoral_articular"),
+    ("fm_medial", "meniscus_medial_femoral", "femoral_articular"),
+    ("fm_lateral", "meniscus_lateral_femoral", "femoral_articular"),
     ("mt_medial", "tibial_articular_medial", "meniscus_medial_tibial"),
     ("mt_lateral", "tibial_articular_lateral", "meniscus_lateral_tibial"),
     ("pf", "patellar_articular", "femoral_articular_trochlea"),
@@ -266,7 +272,8 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
     t_end = t2 + (t_h[-1] - t_h[0])
     Ff, Mf, Fp, Mp = loads.F_femur, loads.M_femur, loads.F_patella, loads.M_patella
     flex0 = float(knee.pose["flexion_deg"])
-    dflex = np.deg2rad(np.asarray(loads.flexion, float) - flex0)
+    # the femur's rotation about x is minus the flexion change (geometry.flexion_angle)
+    dflex = flexion_angle(np.asarray(loads.flexion, float) - flex0)
     offset = float(loads.flexion[0] - flex0)
     if abs(offset) > 0.5:
         notes.append(f"first-frame flexion {loads.flexion[0]:.2f} deg differs from the recipe's "

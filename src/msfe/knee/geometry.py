@@ -381,6 +381,15 @@ def fea_frame(medial_epicondyle, lateral_epicondyle, hip_centre):
     return o, np.stack([x, y, np.cross(x, y)], axis=1)
 
 
+def flexion_angle(flexion_deg) -> np.ndarray:
+    """Rotation angle (rad) about +x (lateral -> medial) of the femur in the tibial FEA frame
+    at a knee flexion (deg): minus the flexion. Flexion moves the distal tibia posteriorly
+    relative to the femur (tibia = Rx(+a) femur, part B section 2); with the tibia fixed the
+    femur turns by Rx(-a), its y axis (toward the hip) toward -z, so the posterior condyles
+    come down onto the tibia (docs/theory.md part G 2.5)."""
+    return -np.deg2rad(flexion_deg)
+
+
 def rot_x(angle_rad: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
