@@ -106,6 +106,9 @@ def test_prestrain_sets_rest_length_and_initial_force():
     # N = k L_init e / (1 + e); the compressive (e < 0) node-fixed spring is not tension-only
     assert np.allclose(out["force"][:2], (k * L_init * pre / (1 + pre))[:2], rtol=1e-13)
     assert out["force"][2] > 0 and out["force"][3] == pytest.approx(0.5 * 1.0 * 0.02 * L_init[3] / 4)
+    # the force on end a: N along the unit vector from a to b
+    d = inter.X[:, 3:] - inter.X[:, :3]
+    assert np.allclose(out["vector"], out["force"][:, None] * d / L_init[:, None], rtol=1e-13)
 
 
 def test_chain_and_string_against_closed_forms(tmp_path):

@@ -161,7 +161,10 @@ class Springs:
         return Contribution(R_idx, R_val, rows[keep], cols[keep], K[keep])
 
     def output(self, system, x) -> dict:
-        """force N (N, tension positive), length l (mm), strain (l - L0) / L0."""
-        _, length = self._kinematics(x)
+        """force N (N, tension positive), length l (mm), strain (l - L0) / L0, and
+        vector = N n (n from end a to end b): the force the spring exerts on its end a
+        (on end b it is -vector), e.g. what a fixed end passes to the ground."""
+        v, length = self._kinematics(x)
         N, _ = spring_force(length - self.L0, self.L0, self.k, self.tension_only, self.smooth)
-        return {"force": N, "length": length, "strain": (length - self.L0) / self.L0}
+        return {"force": N, "length": length, "strain": (length - self.L0) / self.L0,
+                "vector": N[:, None] * v / length[:, None]}

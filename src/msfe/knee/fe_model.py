@@ -76,7 +76,8 @@ KNEE_OPTIONS = SolverOptions(rtol=1e-4, etol=None, dtol=None, extrapolate=True)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
-# t = 0.306 s instead of 0.288 s). The exported decks keep the default, since CalculiX's
+# t = 0.306 s instead of 0.288 s before the flexion-sign fix; after it, 10 was cutting
+# back at 0.27 s when that run was stopped, and 1 runs the whole stance). The exported decks keep the default, since CalculiX's
 # penalty is not augmented (its penetration is p / K)
 KNEE_PENALTY = 1.0
 HORN_STIFFNESS = 2000.0  # N/mm per horn and direction, split over its nodes: assumption (part H)
