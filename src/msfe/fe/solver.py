@@ -124,14 +124,22 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # max_iter bounds each Newton solve (the first, and each one after a multiplier update
     # of an augmented-Lagrangian interaction); AUGMENT_BUDGET solves' worth bounds them all
     max_total = AUGMENT_BUDGET * opt.max_iter
+    # after a multiplier update the state is first checked on its residual alone: most
+    # updates of a converged contact move the residual by less than the tolerance, and the
+    # tangent (assembly and rigid reduction) is only built when a Newton step follows
+    want_K = True
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
-        ev = system.evaluate(x, xn, hist, dt, t, want_K=True)
+        ev = system.evaluate(x, xn, hist, dt, t, want_K=want_K)
         summary.time_assembly += _time.perf_counter() - t0
         if ev.fail_element >= 0:
             return False, x, ev, None, IncrementLog(step, t, dt, res, False,
                                                     f"element {ev.fail_element} (block {ev.fail_block}) inverted")
-        R, K, react_full = system.linearize(ev, x, t)
+        if want_K:
+            R, K, react_full = system.linearize(ev, x, t)
+        else:
+            R, react_full = system.residual(ev, x, t)
+            K = None
         react = react_full[system.fixed_at(t)]
         nu_, np_ = _norms(system, R)
         res.append((nu_, np_))
@@ -159,11 +167,18 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             ):
                 last_dx = None
                 longest, it_aug = max(longest, it - it_aug), it
+                want_K = False
                 continue
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug))
         if it - it_aug == opt.max_iter or it == max_total:
             break
+        if K is None:  # a multiplier update moved the residual past the tolerance
+            t0 = _time.perf_counter()
+            ev = system.evaluate(x, xn, hist, dt, t, want_K=True)
+            summary.time_assembly += _time.perf_counter() - t0
+            R, K, react_full = system.linearize(ev, x, t)
+        want_K = True
         t0 = _time.perf_counter()
         try:
             dx = lin.solve(K, -R)

@@ -379,6 +379,20 @@ class System:
             react_full[self.rigid.fixed_at(t)] = r_rp
         return R, K, react_full
 
+    def residual(self, ev: Evaluation, x: np.ndarray, t: float):
+        """(R, reactions) as linearize gives them, without the tangent (for a state whose
+        residual is checked before a Newton step is needed). ev.R is modified."""
+        react_full = np.zeros(self.n_dof)
+        R = ev.R
+        react_full[self.fixed] = R[self.fixed]
+        R[self.fixed] = 0.0
+        if self.rigid is not None:
+            R = self.rigid.reduce_residual(R, x, t)
+            fx = self.rigid.fixed_at(t)
+            react_full[fx] = R[fx]
+            R[fx] = 0.0
+        return R, react_full
+
     def reduced_residual(self, R: np.ndarray, x: np.ndarray, t: float) -> np.ndarray:
         """The residual Newton drives to zero (prescribed DOFs and slaves zeroed), e.g. for a
         line search; R is modified."""
