@@ -143,6 +143,8 @@ def test_deck_reads_back(tmp_path):
     assert len(steps) == 2 and all(s[1]["NLGEOM"] == "YES" for s in steps)
     soils = blocks(P, "SOILS")
     assert len(soils) == 2 and [float(v) for v in soils[1][2][0][:2]] == [0.05, 1.0]
+    # no increment above the step's dt (msfe's rule; the period let ccx skip load peaks)
+    assert [float(s[2][0][3]) for s in soils] == [0.1, 0.05]
     assert "POR" in (tmp_path / "m.inp").read_text()
     # permeability table: k / gamma_w is k0 J^M at 1 + e = J (1 + e0)
     perm = blocks(P, "PERMEABILITY")[0]

@@ -778,7 +778,9 @@ def _steps(d: _Deck, nlgeom: bool):
             raise ExportError(f"step {s.name!r}: t_end {t1} must exceed the previous end {t0}")
         dt = min(s.dt, period)
         dmin = s.dt_min if s.dt_min is not None else dt * 1e-5
-        dmax = s.dt_max if s.dt_max is not None else period
+        # msfe's (and the FEBio deck's) rule: no increment above the step's dt unless dt_max
+        # says so; the period as maximum let ccx stride over the stance's load peaks
+        dmax = s.dt_max if s.dt_max is not None else dt
         d.w(f"** step {k + 1}: {s.name} (total time {num(t0)} .. {num(t1)} s)")
         inc = max(int(s.max_increments), 1)
         if d.ccx:
