@@ -50,6 +50,11 @@ def test_full_stance_pressures_and_load_sharing_are_plausible(study):
     assert 8.0 < over["lateral"]["peak_pressure"] < 18.0
     # the paper's 6-16 %: the stated elastic set is softer (module docstring)
     assert 10.0 < max(over[k]["deformation_pct"] for k in ("medial", "lateral")) < 40.0
+    # the femur's dashpots carry < 10 % of its antero-posterior load at both peaks (3.4 %,
+    # 7.0 % measured; the internal-external moment's 23 % at the first peak is reported)
+    st = m["stabilisation"]
+    print("stabilisation shares:", st)
+    assert st["AP"]["first"] < 0.10 and st["AP"]["second"] < 0.10
     # the tibial cartilage carries the axial load within 10 % at the two axial peaks (the
     # rest goes through the horn springs; the ligaments pull the femur onto the tibia)
     for pk in m["at_peaks"].values():

@@ -63,3 +63,40 @@ def test_metrics_table_of_the_report(tmp_path):
     react = next(r for r in rows if r.startswith("| reaction_y (N)"))
     # plateau reaction P t: 0.075 N at the first peak (t = 0.75), n/a at the second, max 0.1
     assert react == "| reaction_y (N) | 0.075 | n/a | 0.1 |"
+
+
+def test_stabilisation_shares_of_the_femur(tmp_path):
+    """Damping force over the applied component, with the applied floored at 20 % of its
+    stance maximum; at the peaks; moments reported in N m; None without damping output."""
+    from msfe.post.stance import stabilisation_shares
+
+    n = 5
+    t_lh = 0.1 * np.arange(n)
+    F = np.zeros((n, 3))
+    F[:, 1] = -np.array([100.0, 500.0, 300.0, 600.0, 100.0])
+    F[:, 2] = [0.0, 50.0, 100.0, -200.0, 10.0]
+    M = np.zeros((n, 3))
+    M[:, 1] = 1e3 * np.array([1.0, 2.0, 4.0, -2.0, 0.5])
+    z = np.zeros((n, 3))
+    lh = LoadHistory(time=t_lh, stance=np.linspace(0, 100, n), flexion=np.zeros(n),
+                     F_femur=F, M_femur=M, F_patella=z, M_patella=z)
+    res = tmp_path / "r.h5"
+    t0 = 0.2
+    d = np.zeros((n + 1, 6))
+    d[1:, 2] = [4.0, 10.0, 20.0, 8.0, 30.0]  # AP
+    d[1:, 4] = 1e3 * np.array([0.1, 0.2, 0.2, 0.4, 0.05])  # IE, N mm
+    with h5py.File(res, "w") as f:
+        f["time"] = np.concatenate([[0.1], t0 + t_lh])  # one preparatory increment
+        f["interactions/femur_damping/force"] = d
+    st = stabilisation_shares(res, lh, t0)
+    ap = np.array([4.0, 10.0, 20.0, 8.0, 30.0]) / np.maximum(np.abs(F[:, 2]), 40.0)
+    assert st["AP"]["max"] == pytest.approx(30.0)
+    assert st["AP"]["max_share"] == pytest.approx(ap.max())
+    peaks = lh.force_peaks()
+    assert st["AP"]["first"] == pytest.approx(ap[peaks["first"][0]])
+    assert st["AP"]["second"] == pytest.approx(ap[peaks["second"][0]])
+    ie = np.array([0.1, 0.2, 0.2, 0.4, 0.05]) / np.maximum(np.abs(M[:, 1]) / 1e3, 0.8)
+    assert st["IE"]["max"] == pytest.approx(0.4) and st["IE"]["max_share"] == pytest.approx(ie.max())
+    with h5py.File(tmp_path / "none.h5", "w") as f:
+        f["time"] = t0 + t_lh
+    assert stabilisation_shares(tmp_path / "none.h5", lh, t0) is None

@@ -95,3 +95,46 @@ def stance_metrics(results_path, compartments: list[Compartment], loads, t_stanc
         f = med["reaction_y"][sel]
         out["fe_medial_force"] = {"peak_N": float(f.max()), "impulse_Ns": float(np.trapezoid(f, ts))}
     return out
+
+
+# the femur's load-controlled components and their DOF in the damping output (u x, y, z,
+# rotation x, y, z): what the LoadHistory applies to each
+STABILISED = {"ML": ("F_femur", 0, 0), "axial": ("F_femur", 1, 1), "AP": ("F_femur", 2, 2),
+              "IE": ("M_femur", 1, 4), "VV": ("M_femur", 2, 5)}
+
+
+def stabilisation_shares(results_path, loads, t_stance0: float, peaks: dict | None = None,
+                         floor: float = 0.2) -> dict | None:
+    """How much of the femur's applied load the viscous stabilisation (theory C21, the
+    dashpots on the load-controlled DOFs) carries over the stance, per component:
+    {component: {"max": largest |damping| (N or N m), "max_share": largest |damping| /
+    max(|applied|, floor * its stance maximum), "first"/"second": that share at the axial
+    force peaks (None when not reached)}}; None without damping output. The floor keeps the
+    share finite where the applied component crosses zero."""
+    import h5py
+
+    with h5py.File(results_path, "r") as f:
+        if "interactions/femur_damping/force" not in f:
+            return None
+        t = f["time"][()]
+        d = f["interactions/femur_damping/force"][()]
+    sel = np.flatnonzero(t >= t_stance0 - 1e-9)
+    if not len(sel):
+        return None
+    tl = loads.time[0] + (t[sel] - t_stance0)
+    peaks = peaks or loads.force_peaks()
+    spacing = float(np.min(np.diff(loads.time))) if loads.n > 1 else np.inf
+    out = {}
+    for name, (field, k, dof) in STABILISED.items():
+        hist = np.asarray(getattr(loads, field), float)[:, k]
+        applied = np.interp(tl, loads.time, hist)
+        scale = 1e-3 if field == "M_femur" else 1.0  # moments in N m
+        damp = np.abs(d[sel, dof])
+        ref = np.maximum(np.abs(applied), floor * np.abs(hist).max())
+        share = np.divide(damp, ref, out=np.zeros_like(damp), where=ref > 0)
+        rec = {"max": float(damp.max() * scale), "max_share": float(share.max())}
+        for key, (i, _, _) in peaks.items():
+            j = int(np.argmin(np.abs(tl - loads.time[i])))
+            rec[key] = float(share[j]) if abs(tl[j] - loads.time[i]) <= 0.5 * spacing else None
+        out[name] = rec
+    return out

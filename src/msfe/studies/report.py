@@ -92,6 +92,7 @@ def write_report(study, summary: dict, out: Path) -> dict:
             for n, r in fe.items():
                 if (r.get("metrics") or {}).get("time"):
                     lines += ["", f"#### {n}: tibial metrics", ""] + metrics_table(r["metrics"])
+                    lines += stabilisation_lines(r["metrics"].get("stabilisation"))
                 if r.get("diagnosis") and r["status"] == "failed":
                     lines += ["", f"**{n} failed**: {r['diagnosis']}"]
                 if r.get("post_error"):
@@ -149,6 +150,27 @@ def metrics_table(m: dict) -> list[str]:
         v += [m["peak_over_stance"][sd][k] for sd in sides]
         rows.append(f"| {k} ({unit}) | " + " | ".join(_g(x) for x in v) + " |")
     return rows
+
+
+def stabilisation_lines(st: dict | None) -> list[str]:
+    """Markdown: the share of the femur's applied load its viscous stabilisation carries
+    (docs/theory.md part H section 5); shares above ~10 % mean that component is not
+    quasi-static there."""
+    if not st:
+        return []
+    rows = ["", "Femur's viscous stabilisation (share of the applied component; docs/theory.md "
+            "part H section 5):", "",
+            "| component | largest damping | largest share | share at first peak | "
+            "share at second peak |", "|---|---|---|---|---|"]
+    for k, v in st.items():
+        unit = "N m" if k in ("IE", "VV") else "N"
+        rows.append(f"| {k} | {_g(v['max'])} {unit} | {_pct(v['max_share'])} | "
+                    f"{_pct(v.get('first'))} | {_pct(v.get('second'))} |")
+    return rows
+
+
+def _pct(x) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:.1f} %"
 
 
 def _g(x) -> str:

@@ -229,7 +229,7 @@ def post_trial(res, out, thickness: dict, loads, t_stance0: float, title: str = 
     from msfe.fe.results import export_xdmf
     from msfe.knee.fe_model import CONTACT_PAIRS
     from msfe.post.figures import metric_curves, pressure_maps
-    from msfe.post.stance import stance_metrics, tibial_compartments
+    from msfe.post.stance import stabilisation_shares, stance_metrics, tibial_compartments
 
     out, res = Path(out).resolve(), Path(res).resolve()
     xdmf = export_xdmf(res, out / XDMF_FILE, every=max(1, xdmf_every))
@@ -242,6 +242,7 @@ def post_trial(res, out, thickness: dict, loads, t_stance0: float, title: str = 
     if not comps:
         raise KeyError(f"{res}: no tibial articular surface with contact output")
     m = stance_metrics(res, comps, loads, t_stance0)
+    m["stabilisation"] = stabilisation_shares(res, loads, t_stance0)
     if m["time"]:
         for key, fig in (("pressure_maps", pressure_maps(nodes, m, out / "pressure_maps.png", title)),
                          ("metric_curves", metric_curves(m, out / "metric_curves.png", title))):
