@@ -88,3 +88,19 @@ def test_menisci_and_tibiae_see_the_trochlear_cartilage_too(model):
         near += int(close.sum())
         found += int(np.isfinite(g[close]).sum())
     assert near > 150 and found / near > 0.97, (found, near)
+
+
+def test_prescribed_flexion_turns_the_femur_posteriorly(model):
+    """The femur's rotation about x is minus the flexion change (a knee flexing by a turns
+    the femur by Rx(-a) in the tibial frame: its y axis, toward the hip, tips posteriorly)."""
+    knee, m = model
+    lh = LoadHistory.from_hdf5(FE_MODELS / "gait" / "default_loads.h5")
+    rx = [p for p in next(r for r in m.reference_points if r.name == "femur").prescribed
+          if p.dof == "rx"][0]
+    t_st = 0.2 + (lh.time - lh.time[0])
+    want = -np.deg2rad(lh.flexion - knee.pose["flexion_deg"])
+    got = np.array([rx.value * np.interp(t, rx.amplitude.time, rx.amplitude.value) for t in t_st])
+    assert np.allclose(got, want, atol=1e-12)
+    from msfe.fe.rigid import rotation
+
+    assert (rotation([got[lh.flexion.argmax()], 0, 0]) @ [0, 1, 0])[2] < -0.3  # at 40 deg flexion
