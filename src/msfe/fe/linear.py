@@ -1,9 +1,15 @@
 """Sparse linear solvers behind one interface: LinearSolver(kind).solve(K, b).
 
 - pardiso: MKL Pardiso through pypardiso's library handle; the symbolic analysis
-  (reordering) is done once per sparsity pattern (phase 11) and each Newton iteration
-  only factorises and solves (phase 23). Symmetric-indefinite mode (mtype -2, upper
-  triangle) when the tangent is symmetric, real unsymmetric (mtype 11) otherwise.
+  (reordering, phase 11) is done on a pattern that only grows: each matrix is written into
+  the union of the patterns seen so far (explicit zeros where it has no entry), so a
+  Newton iteration whose contact couplings moved only factorises and solves (phase 23);
+  a new entry outside the union re-analyses the larger union. (On the coarse knee the
+  contact couplings changed the pattern at 160 of 193 solves and the analysis was 60 % of
+  the linear-solve time.) A solve whose relative residual |K x - b| / |b| exceeds 1e-8
+  (a reordering and matching made on older values) is repeated after a fresh analysis.
+  Symmetric-indefinite mode (mtype -2, upper triangle) when the tangent is symmetric, real
+  unsymmetric (mtype 11) otherwise.
 - superlu: SciPy's SuperLU (always available; fine for small models only: measured here
   it did not finish a 122k-DOF u-p solve in 300 s).
 - amg: pyamg smoothed-aggregation preconditioned GMRES, for large solid-only models.
@@ -47,6 +53,30 @@ def pardiso_available() -> bool:
     return True
 
 
+def _scatter_py(ap, ai, ax, up, ui, out) -> bool:
+    """Write the CSR matrix (ap, ai, ax) into out, the values of the CSR pattern (up, ui)
+    (both with sorted column indices, no duplicates); False if an entry is not in it."""
+    for r in range(len(ap) - 1):
+        k, ke = up[r], up[r + 1]
+        for j in range(ap[r], ap[r + 1]):
+            c = ai[j]
+            while k < ke and ui[k] < c:
+                k += 1
+            if k == ke or ui[k] != c:
+                return False
+            out[k] = ax[j]
+            k += 1
+    return True
+
+
+try:
+    import numba
+
+    _scatter = numba.njit(cache=True)(_scatter_py)
+except ImportError:  # numba is a core dependency; the plain loop keeps this importable
+    _scatter = _scatter_py
+
+
 class _Pardiso:
     def __init__(self, symmetric: bool, threads: int):
         from pypardiso import PyPardisoSolver
@@ -62,19 +92,46 @@ class _Pardiso:
         self.s.set_iparm(10, 13)  # pivot perturbation 1e-13
         self.s.set_iparm(11, 1)  # scaling
         self.s.set_iparm(13, 1)  # weighted matching (helps saddle-point u-p systems)
-        self._key = None
+        self._U = None  # the pattern analysed: the union of every matrix's so far
+        self.analyses = 0
+
+    def _analyse(self, M: sp.csr_matrix):
+        self.s._check_A(M)
+        self.s.set_phase(11)
+        self.s._call_pardiso(M, np.zeros((M.shape[0], 1)))
+        self.analyses += 1
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
-        A = sp.triu(K, format="csr") if self.symmetric else K
+        A = sp.triu(K, format="csr") if self.symmetric else sp.csr_matrix(K)
+        A.sum_duplicates()
         A.sort_indices()
-        key = (A.shape, A.nnz, hash(A.indptr.tobytes()), hash(A.indices.tobytes()))
-        if key != self._key:
-            self.s._check_A(A)
-            self.s.set_phase(11)
-            self.s._call_pardiso(A, np.zeros((A.shape[0], 1)))
-            self._key = key
+        U = self._U
+        data = None
+        if U is not None and U.shape == A.shape:
+            data = np.zeros(U.nnz)
+            if not _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data):
+                data = None
+        fresh = data is None
+        if fresh:  # grow the pattern: the union of the old one and this matrix's
+            ones = sp.csr_matrix((np.ones(A.nnz), A.indices, A.indptr), shape=A.shape)
+            if U is not None and U.shape == A.shape:
+                ones = ones + sp.csr_matrix((np.ones(U.nnz), U.indices, U.indptr), shape=A.shape)
+            ones.sort_indices()
+            U = self._U = ones
+            data = np.zeros(U.nnz)
+            _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
+        M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
+        if fresh:
+            self._analyse(M)
+        rhs = np.ascontiguousarray(b, dtype=np.float64)
         self.s.set_phase(23)
-        x = self.s._call_pardiso(A, np.ascontiguousarray(b, dtype=np.float64))
+        x = self.s._call_pardiso(M, rhs)
+        if not fresh:
+            nb = float(np.linalg.norm(b))
+            if nb > 0 and not np.linalg.norm(K @ x - b) <= 1e-8 * nb:
+                self._analyse(M)  # reordering / matching of older values: redo them
+                self.s.set_phase(23)
+                x = self.s._call_pardiso(M, rhs)
         return x
 
     def release(self):

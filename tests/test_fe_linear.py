@@ -1,0 +1,52 @@
+"""The Pardiso wrapper: matrices whose pattern changes between Newton iterations (contact
+couplings coming and going) are solved exactly, and the analysis is redone only when an
+entry falls outside the union of the patterns seen."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from msfe.fe.linear import LinearSolver, _scatter, _scatter_py, pardiso_available
+
+pytestmark = pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+
+
+def _matrix(n, extra, rng, symmetric):
+    """A diagonally dominant sparse matrix (a 1-D Laplacian-like band) plus `extra`
+    random couplings (the contact entries)."""
+    main = sp.diags([-np.ones(n - 1), 4.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1])
+    r, c = extra
+    E = sp.csr_matrix((0.3 * rng.random(len(r)), (r, c)), shape=(n, n))
+    if symmetric:
+        E = E + E.T
+    else:
+        E = E + sp.csr_matrix((0.2 * rng.random(len(r)), (c, r)), shape=(n, n))
+    return sp.csr_matrix(main + E)
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_changing_patterns_solve_exactly_with_few_analyses(symmetric):
+    rng = np.random.default_rng(0)
+    n = 4000
+    pool = [(rng.integers(0, n, 300), rng.integers(0, n, 300)) for _ in range(3)]
+    lin = LinearSolver("pardiso", symmetric=symmetric, threads=1)
+    for k in range(12):
+        K = _matrix(n, pool[k % 3], rng, symmetric)  # three patterns, new values each time
+        b = rng.standard_normal(n)
+        x = lin.solve(K, b)
+        assert np.linalg.norm(K @ x - b) < 1e-10 * np.linalg.norm(b)
+    # the union grows with the first three patterns, then every matrix fits in it
+    assert lin._pardiso.analyses == 3
+    lin.release()
+
+
+def test_scatter_into_a_larger_pattern():
+    A = sp.csr_matrix(np.array([[1.0, 0, 2.0], [0, 3.0, 0], [4.0, 0, 0]]))
+    U = sp.csr_matrix(np.array([[1.0, 1.0, 1.0], [0, 1.0, 1.0], [1.0, 0, 1.0]]))
+    for f in (_scatter, _scatter_py):
+        out = np.zeros(U.nnz)
+        assert f(A.indptr, A.indices, A.data, U.indptr, U.indices, out)
+        assert np.array_equal(sp.csr_matrix((out, U.indices, U.indptr), shape=(3, 3)).toarray(),
+                              A.toarray())
+        out = np.zeros(A.nnz)
+        assert not f(U.indptr, U.indices, U.data, A.indptr, A.indices, out)  # U has more
