@@ -54,6 +54,10 @@ def test_knee_model_description(knee_and_loads):
         assert np.allclose(pl[d].amplitude(t0 + lh.time - lh.time[0]), lh.F_patella[:, k])
     assert all(ld.value == 0.0 for ld in pat.loads)
     assert any("M_patella is replaced" in n for n in info.notes)
+    # the exported model says that msfe's own solve stabilises the femur and patella
+    assert any("no viscous stabilisation" in n for n in info.notes)
+    own_notes = knee_model(knee, lh, ramp_prestrain=True, damping=(1.0,) * 6)[1].notes
+    assert not any("no viscous stabilisation" in n for n in own_notes)
     pat_rp = knee_model(knee, lh, patella_load="reference_point")[0].reference_points[1]
     mz = {ld.dof: ld for ld in pat_rp.loads}["rz"].amplitude
     assert np.allclose(mz(t0 + lh.time - lh.time[0]), lh.M_patella[:, 2])
@@ -61,7 +65,8 @@ def test_knee_model_description(knee_and_loads):
     with pytest.raises(ValueError, match="patella_load"):
         knee_model(knee, lh, patella_load="centre")
     flex = fem.prescribed[0].amplitude
-    assert np.allclose(flex(t0 + lh.time - lh.time[0]), np.deg2rad(lh.flexion - lh.flexion[0]))
+    # the femur turns by minus the flexion change about x (geometry.flexion_angle)
+    assert np.allclose(flex(t0 + lh.time - lh.time[0]), -np.deg2rad(lh.flexion - lh.flexion[0]))
     springs = [i for i in model.interactions if isinstance(i, Springs)][0]
     n_horn = sum(len(knee.mesh.node_sets[h["node_set"]]) for h in knee.meniscal_horns.values())
     assert len(springs.springs) == len(knee.ligaments) + 3 * n_horn  # 3 springs per horn node
@@ -155,7 +160,7 @@ def test_knee_decks_carry_the_load_history(knee_and_loads, tmp_path):
     t = 2 * T_CONTACT + lh.time - lh.time[0]
     for name, ref in (("femur_Fy", lh.F_femur[:, 1]), ("femur_Mz", lh.M_femur[:, 2]),
                       ("patella_Mx", lh.M_patella[:, 0]),
-                      ("flexion", np.deg2rad(lh.flexion - lh.flexion[0]))):
+                      ("flexion", -np.deg2rad(lh.flexion - lh.flexion[0]))):
         tab = amps[name]
         assert np.allclose(np.interp(t, tab[:, 0], tab[:, 1]), ref, rtol=1e-10, atol=1e-9)
     fem, pat = rep.node_ids["rp:femur"], rep.node_ids["rp:patella"]

@@ -360,6 +360,12 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
                 springs.append(Spring(Node(int(nid)), Fixed(tuple(P)), k=HORN_STIFFNESS / len(ids),
                                       name=f"{hname}_{int(nid)}_{'abc'[j]}"))
     inter = [Springs("ligaments", springs)]
+    if damping is None:
+        notes.append("no viscous stabilisation of the load-controlled femur and patella DOFs: "
+                     "msfe's own solve of the knee adds dashpots (fe_model.DAMPING; they carry "
+                     "up to ~20 % of the internal-external moment in early stance, "
+                     "docs/theory.md part H section 5); a static solver without them may stop "
+                     "early in the stance (CalculiX on the coarse knee: t = 0.29 s)")
     if damping is not None:
         from msfe.fe.stabilize import RPDamping
 
