@@ -80,26 +80,35 @@ def test_resume_skips_a_finished_trial(tmp_path):
     assert rec["status"] == "failed" and "written for another model" in rec["diagnosis"]
 
 
+class _Killed(BaseException):
+    """Stands for the study process being killed (not an Exception: nothing catches it)."""
+
+
 def test_a_partial_trial_resumes_from_its_last_increment(tmp_path):
-    """With 4 Newton iterations per solve the coarse knee converges a few increments of its
-    first step before the step falls below dt_min = 0.02 s (two today, t = 0.025 and
-    0.05 s); resume continues from the last one with those kept."""
-    s = spec(tmp_path, "normal", solver={"max_iter": 4}, dt_min=0.02)
+    """A trial killed during its third increment's report (default solver settings, 3 stance
+    frames; an increment is written after its progress line) keeps the first two; resume
+    continues from the last one with them unchanged."""
+    s = spec(tmp_path, "normal", solver={}, dt_min=None)
     lines0 = []
-    first = run_trial(s, progress=lines0.append)
-    if first["status"] != "failed" or first["increments"] == 0:
-        pytest.skip(f"needs a partial run; this one: {first['status']}, "
-                    f"{first['increments']} increments")
-    n, t = first["increments"], first["t_reached"]
+
+    def kill_after_two(line):
+        lines0.append(line)
+        if " inc 3 t " in line:
+            raise _Killed
+
+    with pytest.raises(_Killed):
+        run_trial(s, progress=kill_after_two)
     # per-increment lines carry the trial and an ETA (wall time per model time so far)
     inc = [ln for ln in lines0 if " inc 1 t " in ln]
     assert inc and inc[0].startswith("[normal] step 0 contact") and " | ETA " in inc[0]
     with h5py.File(tmp_path / "normal" / RESULTS_FILE) as f:
+        n = int(f.attrs["n_committed"])
         kept = f["time"][:n]
+    assert n == 2 and kept[-1] == pytest.approx(0.05)
     lines = []
     again = run_trial(replace(s, resume=True), progress=lines.append)
-    assert any(f"resuming at t = {t:.6g} s (increment {n})" in ln for ln in lines)
-    assert again["increments"] >= n
+    assert any(f"resuming at t = {kept[-1]:.6g} s (increment {n})" in ln for ln in lines)
+    assert again["status"] == "done" and again["increments"] > n
     with h5py.File(tmp_path / "normal" / RESULTS_FILE) as f:
         assert f["time"][:n] == pytest.approx(kept)
 
