@@ -383,23 +383,23 @@ class System:
         """(R, reactions) as linearize gives them, without the tangent (for a state whose
         residual is checked before a Newton step is needed). ev.R is modified."""
         react_full = np.zeros(self.n_dof)
-        R = ev.R
-        react_full[self.fixed] = R[self.fixed]
-        R[self.fixed] = 0.0
-        if self.rigid is not None:
-            R = self.rigid.reduce_residual(R, x, t)
-            fx = self.rigid.fixed_at(t)
-            react_full[fx] = R[fx]
-            R[fx] = 0.0
-        return R, react_full
+        return self._reduce_residual(ev.R, x, t, react_full), react_full
 
     def reduced_residual(self, R: np.ndarray, x: np.ndarray, t: float) -> np.ndarray:
         """The residual Newton drives to zero (prescribed DOFs and slaves zeroed), e.g. for a
         line search; R is modified."""
+        return self._reduce_residual(R, x, t, None)
+
+    def _reduce_residual(self, R, x, t, react_full):
+        if react_full is not None:
+            react_full[self.fixed] = R[self.fixed]
         R[self.fixed] = 0.0
         if self.rigid is not None:
             R = self.rigid.reduce_residual(R, x, t)
-            R[self.rigid.fixed_at(t)] = 0.0
+            fx = self.rigid.fixed_at(t)
+            if react_full is not None:
+                react_full[fx] = R[fx]
+            R[fx] = 0.0
         return R
 
 

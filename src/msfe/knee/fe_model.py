@@ -16,9 +16,9 @@ frictionless contact pairs, and the paper's three steps:
 
 Femur: forces F_femur (x, y, z) and moments M_femur about y (internal-external) and z
 (varus-valgus) load-controlled, the rotation about x prescribed as minus the flexion
-change from the recipe's start pose (rad; geometry.flexion_angle). Patella: F_patella and all of M_patella. Loads are
-in the tibial FEA frame (the model's global frame); msfe's moments act about the femoral
-reference point, which is where both reference points start.
+change from the recipe's start pose (rad; geometry.flexion_angle). Patella: F_patella and
+all of M_patella. Loads are in the tibial FEA frame (the model's global frame); msfe's
+moments act about the femoral reference point, which is where both reference points start.
 """
 
 from __future__ import annotations
@@ -77,8 +77,8 @@ KNEE_OPTIONS = SolverOptions(rtol=1e-4, etol=None, dtol=None, extrapolate=True)
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
 # t = 0.306 s instead of 0.288 s before the flexion-sign fix; after it, 10 was cutting
-# back at 0.27 s when that run was stopped, and 1 runs the whole stance). The exported decks keep the default, since CalculiX's
-# penalty is not augmented (its penetration is p / K)
+# back at 0.27 s when that run was stopped, and 1 runs the whole stance). The exported
+# decks keep the default, since CalculiX's penalty is not augmented (penetration p / K)
 KNEE_PENALTY = 1.0
 HORN_STIFFNESS = 2000.0  # N/mm per horn and direction, split over its nodes: assumption (part H)
 
