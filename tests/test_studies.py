@@ -1,6 +1,6 @@
 """`msfe run`: the study file, its checks, and the stages (loads, knee, FE, report).
 
-The coarse knee's full stance takes ~10 min (the slow plausibility test runs it); the
+The coarse knee's full stance takes ~7 min (the slow plausibility test runs it); the
 FE-stage tests here run it with options that make it fail at once (max_iter = 2, dt_min =
 0.02 s) and assert that the failure is reported with its diagnosis and the study still
 writes its report."""

@@ -8,7 +8,7 @@ part H), so the bands are wider than the paper's where the note explains why:
   the paper's FRPVE cartilage, fluid-pressurised at gait rates, deforms 6-16 %;
 - the applied loads, the tibial bone reaction, the ligament and horn springs' fixed ends
   and the dashpots balance to 1e-3 of the peak load (equilibrium of the whole model).
-Runs the full coarse stance (~10 min on 2 cores)."""
+Runs the full coarse stance (~7 min on 2 cores)."""
 
 import json
 
