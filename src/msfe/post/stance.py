@@ -44,6 +44,18 @@ def model_time(loads, t_stance0: float, index) -> np.ndarray:
     return t_stance0 + (loads.time[index] - loads.time[0])
 
 
+def peak_increments(ts, loads, t_stance0: float, peaks: dict) -> dict:
+    """{peak key: index into the stance increment times ts nearest to that LoadHistory
+    frame, or None when none lies within half a frame spacing of it (not reached)}."""
+    spacing = float(np.min(np.diff(loads.time))) if loads.n > 1 else np.inf
+    out = {}
+    for key, (i, _, _) in peaks.items():
+        tp = float(model_time(loads, t_stance0, i))
+        j = int(np.argmin(np.abs(ts - tp))) if len(ts) else -1
+        out[key] = None if j < 0 or abs(ts[j] - tp) > 0.5 * spacing else j
+    return out
+
+
 def stance_metrics(results_path, compartments: list[Compartment], loads, t_stance0: float,
                    peaks: dict | None = None) -> dict:
     """Metric series over the stance increments of a results file and their values at the
@@ -66,12 +78,11 @@ def stance_metrics(results_path, compartments: list[Compartment], loads, t_stanc
     pct = np.interp(loads.time[0] + (ts - t_stance0), loads.time, loads.stance)
     out = {"time": ts.tolist(), "stance_pct": pct.tolist()}
     peaks = peaks or loads.force_peaks()
-    spacing = float(np.min(np.diff(loads.time))) if loads.n > 1 else np.inf
+    at = peak_increments(ts, loads, t_stance0, peaks)
     out["at_peaks"] = {}
     for key, (i, sp, fa) in peaks.items():
-        tp = float(model_time(loads, t_stance0, i))
-        j = int(np.argmin(np.abs(ts - tp))) if len(ts) else -1
-        if j < 0 or abs(ts[j] - tp) > 0.5 * spacing:
+        j = at[key]
+        if j is None:
             out["at_peaks"][key] = None
             continue
         rec = {"frame": int(i), "stance_pct": float(sp), "axial_N": float(fa),
@@ -122,8 +133,7 @@ def stabilisation_shares(results_path, loads, t_stance0: float, peaks: dict | No
     if not len(sel):
         return None
     tl = loads.time[0] + (t[sel] - t_stance0)
-    peaks = peaks or loads.force_peaks()
-    spacing = float(np.min(np.diff(loads.time))) if loads.n > 1 else np.inf
+    at = peak_increments(t[sel], loads, t_stance0, peaks or loads.force_peaks())
     out = {}
     for name, (field, k, dof) in STABILISED.items():
         hist = np.asarray(getattr(loads, field), float)[:, k]
@@ -133,8 +143,7 @@ def stabilisation_shares(results_path, loads, t_stance0: float, peaks: dict | No
         ref = np.maximum(np.abs(applied), floor * np.abs(hist).max())
         share = np.divide(damp, ref, out=np.zeros_like(damp), where=ref > 0)
         rec = {"max": float(damp.max() * scale), "max_share": float(share.max())}
-        for key, (i, _, _) in peaks.items():
-            j = int(np.argmin(np.abs(tl - loads.time[i])))
-            rec[key] = float(share[j]) if abs(tl[j] - loads.time[i]) <= 0.5 * spacing else None
+        for key, j in at.items():
+            rec[key] = None if j is None else float(share[j])
         out[name] = rec
     return out

@@ -156,6 +156,8 @@ def stabilisation_lines(st: dict | None) -> list[str]:
     """Markdown: the share of the femur's applied load its viscous stabilisation carries
     (docs/theory.md part H section 5); shares above ~10 % mean that component is not
     quasi-static there."""
+    from msfe.post.stance import STABILISED
+
     if not st:
         return []
     rows = ["", "Femur's viscous stabilisation (share of the applied component; docs/theory.md "
@@ -163,7 +165,7 @@ def stabilisation_lines(st: dict | None) -> list[str]:
             "| component | largest damping | largest share | share at first peak | "
             "share at second peak |", "|---|---|---|---|---|"]
     for k, v in st.items():
-        unit = "N m" if k in ("IE", "VV") else "N"
+        unit = "N m" if STABILISED[k][0] == "M_femur" else "N"
         rows.append(f"| {k} | {_g(v['max'])} {unit} | {_pct(v['max_share'])} | "
                     f"{_pct(v.get('first'))} | {_pct(v.get('second'))} |")
     return rows
