@@ -152,6 +152,36 @@ def test_extrapolated_start_reaches_the_same_states_in_fewer_iterations(model_mo
     assert np.abs(a["p"] - b["p"]).max() < 1e-6 * np.abs(a["p"]).max()
 
 
+def test_force_tolerance_ignores_the_moment_reaction_of_a_prescribed_rotation(tmp_path):
+    """The force tolerance is rtol * max(first residual, 2-norm of the force reactions): the
+    moment reaction (N mm) of a prescribed rotation is not a force. A 20 mm bar bent by
+    its tied top's rotation: at the first iterate the moment reaction makes the 2-norm of
+    all reactions 4x that of the forces; counting it loosened the knee's tolerance to 8-80 N."""
+    from msfe.fe.model import ReferencePoint, RPPrescribed, SolverOptions
+    from msfe.fe.system import System
+
+    mesh = structured_box(1, 1, 4, (2.0, 2.0, 20.0))
+    rp = ReferencePoint("top", (1.0, 1.0, 20.0), tie=["zmax"],
+                        prescribed=[RPPrescribed("rx", 0.02, ramp(0, 1))]
+                        + [RPPrescribed(d, 0.0) for d in ("ux", "uy", "uz", "ry", "rz")])
+    m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 10.0, "nu": 0.3})],
+              prescribed=[Prescribed("zmin", d) for d in ("ux", "uy", "uz")],
+              steps=[Step("bend", 1.0, 0.5)], reference_points=[rp],
+              options=SolverOptions(rtol=1e-6, etol=None, dtol=None, extrapolate=False))
+    s = solve(m, str(tmp_path / "bend.h5"))
+    # the first iterate of increment 1 (plain start: the last state with t's prescriptions)
+    sy = System(m)
+    x, hist = sy.initial_state()
+    x1 = x.copy()
+    sy.prescribe(x1, 0.5)
+    R, react = sy.residual(sy.evaluate(x1, x, hist, 0.5, 0.5, want_K=False), x1, 0.5)
+    fixed = sy.fixed_at(0.5)
+    forces = np.linalg.norm(react[fixed][~sy.is_rot[fixed]])
+    assert np.linalg.norm(react[fixed]) > 3 * forces
+    assert s.logs[0].residuals[0][0] == pytest.approx(np.linalg.norm(R), rel=1e-12)
+    assert s.logs[0].tol[0] == pytest.approx(1e-6 * max(np.linalg.norm(R), forces), rel=1e-9)
+
+
 def test_alternative_tolerance_accepts_a_residual_floor_after_late_iters(tmp_path):
     """SolverOptions.rtol_late (CalculiX's R_p after I_P iterations): a force tolerance
     below round-off (1e-30 of the reaction) is never met, so the plain run stops at dt_min;
@@ -180,7 +210,12 @@ def test_alternative_tolerance_accepts_a_residual_floor_after_late_iters(tmp_pat
     assert all("alternative tolerance" in ln for ln in lines if " inc " in ln)
     ref = solve(replace(base, options=replace(base.options, rtol=1e-8)), str(tmp_path / "ref.h5"))
     assert not any(lg.late for lg in ref.logs)
-    # the same scale (first residual or reactions) times rtol_late
-    assert [lg.tol[0] for lg in s.logs] == pytest.approx([lg.tol[0] for lg in ref.logs], rel=1e-6)
     a, b = read_results(tmp_path / "late.h5"), read_results(tmp_path / "ref.h5")
+    # rtol_late times the load carried: the sum of the force reactions' magnitudes, taken
+    # at the increment's first iterate (within 5 % of the accepted state's here); their
+    # 2-norm, which falls with mesh refinement, would be 40 % lower
+    r = a["reaction"][:, :, :3]
+    load, l2 = np.abs(r).sum(axis=(1, 2)), np.linalg.norm(r.reshape(len(r), -1), axis=1)
+    assert [lg.tol[0] for lg in s.logs] == pytest.approx(1e-8 * load, rel=0.05)
+    assert np.all(l2 < 0.7 * load)
     assert np.abs(a["u"] - b["u"]).max() < 1e-9

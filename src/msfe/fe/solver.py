@@ -146,17 +146,24 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         else:
             R, react_full = system.residual(ev, x, t)
             K = None
-        react = react_full[system.fixed_at(t)]
+        fixed = system.fixed_at(t)
+        react = react_full[fixed]
         nu_, np_ = _norms(system, R)
         res.append((nu_, np_))
         if not (np.isfinite(nu_) and np.isfinite(np_)):
             return False, x, ev, None, IncrementLog(step, t, dt, res, False, "non-finite residual")
         if tol is None:
-            fscale = float(np.linalg.norm(react[react != 0])) if react.size else 0.0
+            # force reactions only: a prescribed rotation's moment reaction is in N mm
+            # (the knee's flexion moment, ~1e4-1e5 N mm, made the tolerances 8-80 N)
+            rf = react[~system.is_rot[fixed]] if react.size else react
+            fscale = float(np.linalg.norm(rf)) if rf.size else 0.0
             tol = (max(opt.rtol * max(nu_, fscale), opt.atol_u), max(opt.rtol * np_, opt.atol_p))
-            # the alternative tolerance is relative to the reactions alone where there are
-            # any: a large first residual (a poor start) must not loosen it
-            late_scale = fscale if fscale > 0 else nu_
+            # the alternative tolerance is relative to the load carried, the sum of the
+            # force reactions' magnitudes (not their 2-norm, which falls as 1/sqrt(n) with
+            # mesh refinement), where there are any: a large first residual (a poor start)
+            # must not loosen it
+            f1 = float(np.abs(rf).sum()) if rf.size else 0.0
+            late_scale = f1 if f1 > 0 else nu_
         if opt.rtol_late is not None and it - it_aug == opt.late_iters:
             tol = (max(opt.rtol_late * late_scale, tol[0]), tol[1])
             late = True

@@ -142,6 +142,11 @@ class System:
         self.isfixed = np.concatenate([self.isfixed, np.zeros(self.n_dof - self.pattern.n, bool)])
         self.is_p = np.zeros(self.n_dof, dtype=bool)
         self.is_p[self.dofmap.n_u:self.pattern.n] = True
+        # reference-point rotations: their residuals and reactions are moments (N mm)
+        self.is_rot = np.zeros(self.n_dof, dtype=bool)
+        if self.rigid is not None:
+            for r in self.rigid.rps:
+                self.is_rot[r.dof0 + 3:r.dof0 + 6] = True
         self.interactions = list(model.interactions)
         names = [i.name for i in self.interactions]
         if len(set(names)) != len(names):
