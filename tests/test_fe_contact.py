@@ -83,6 +83,14 @@ def test_contact_tangent_matches_finite_differences(kw, shift):
     assert np.abs(R).max() > 0
     assert _fd_error(c, system, x, K) < 1e-6
     assert np.allclose(K, K.T, atol=1e-12 * np.abs(K).max())  # derives from a potential
+    # with the facet blend (C22) and points within its band of a facet edge the tangent
+    # is unsymmetric, and still exact
+    c.blend = 0.1
+    xc = c._coords(system, x)
+    in_band = (np.abs(c._search(xc)[1]).max(axis=1) > 1 - c.blend).any()
+    Rb, Kb = _dense(c.evaluate(system, x, 1.0, True), n)
+    assert _fd_error(c, system, x, Kb) < 1e-6
+    assert np.allclose(Kb, Kb.T, atol=1e-9 * np.abs(Kb).max()) != in_band
 
 
 def test_point_kernel_hessian_matches_finite_differences():
@@ -465,3 +473,65 @@ def test_projection_onto_a_warped_facet_is_found_from_the_centre():
                key=lambda r: r.fun)
     assert np.allclose([s, t], best.x, atol=1e-6)
     assert abs(np.sqrt(dist2((s, t))) - 0.0790) < 5e-4
+
+
+def _convex_master(blend):
+    """_two_blocks with the bottom's top surface bent into a dome (z -= r^2 / 2 at the top,
+    r from the centre): neighbouring master facets meet at kinks of 5-10 deg."""
+    c = C.Contact("c", slave="top.zmin", master="bottom.zmax", augmented=False, blend=blend)
+    m = _two_blocks([c])
+    X = m.mesh.nodes
+    bot = m.mesh.node_sets["bottom"]
+    X[bot, 2] -= 0.5 * ((X[bot, 0] - 0.5) ** 2 + (X[bot, 1] - 0.5) ** 2) * (X[bot, 2] / 0.5)
+    return c, System(m)
+
+
+def _slid(system, sx, sy, dz):
+    mesh = system.model.mesh
+    u = np.zeros((mesh.n_nodes, 3))
+    top = mesh.node_sets["top"]
+    u[top, 0], u[top, 1], u[top, 2] = sx, sy, dz
+    x = np.zeros(system.pattern.n)
+    x[: 3 * mesh.n_nodes] = u.ravel()
+    return x
+
+
+def test_facet_blend_makes_the_residual_continuous_across_master_edges():
+    """A slave sliding over a kinked master (theory C22): without the blend each Gauss
+    point switches facet at an edge and its force turns at once, so the largest change of
+    the residual between path samples stays ~5e-3 however fine the sampling; with it the
+    largest change halves when the sampling step halves (the residual is continuous)."""
+    def largest_step(blend, n):
+        c, system = _convex_master(blend)
+        R = np.array([_dense(c.evaluate(system, _slid(system, s, 0.37 * s, -0.03), 1.0, False),
+                             system.pattern.n)[0] for s in np.linspace(-0.1, 0.1, n)])
+        return np.abs(np.diff(R, axis=0)).max()
+
+    j200, j400 = largest_step(0.0, 200), largest_step(0.0, 400)
+    b200, b400 = largest_step(0.1, 200), largest_step(0.1, 400)
+    assert j400 > 0.9 * j200 > 0  # a jump: does not shrink with the step
+    assert b400 == pytest.approx(0.5 * b200, rel=0.1)  # continuous: shrinks with it
+    assert b400 < 0.3 * j400
+
+
+@pytest.mark.parametrize("shift", [0.13, 0.0703])  # Gauss points near edges; near a vertex
+def test_blended_contact_tangent_matches_finite_differences(shift):
+    c, system = _convex_master(0.1)
+    rng = np.random.default_rng(1)
+    x = _slid(system, shift, shift + 0.001, 0.0)
+    top = system.model.mesh.node_sets["top"]
+    x[3 * top + 2] = -0.03 + rng.uniform(-0.01, 0.01, len(top))
+    c.lam = rng.uniform(0.0, 0.2, len(c.lam))
+    xi = c._search(c._coords(system, x))[1]
+    assert (np.abs(xi).max(axis=1) > 1 - c.blend).sum() >= 2
+    if shift < 0.1:
+        assert (np.abs(xi).min(axis=1) > 1 - c.blend).any()  # blended over 3-4 facets
+    R, K = _dense(c.evaluate(system, x, 1.0, True), system.pattern.n)
+    assert _fd_error(c, system, x, K) < 1e-6
+
+
+def test_blend_outside_its_range_is_refused():
+    for b in (0.01, 1.0, -0.1):
+        c = C.Contact("c", slave="top.zmin", master="bottom.zmax", blend=b)
+        with pytest.raises(ModelError, match="blend must be 0"):
+            System(_two_blocks([c]))

@@ -6,11 +6,13 @@ on (s, t)); candidate facets come from a bucket grid rebuilt at every evaluation
 normal gap g = (x_s - x_m(s, t)) . n_m is positive when open and negative when
 penetrating; the contact pressure is p = <lambda - eps g> (Macaulay bracket) with lambda
 interpolated from augmented-Lagrangian multipliers at the slave nodes (0 in pure penalty)
-and eps the penalty in MPa/mm. Everything derives from the potential
-    W = sum_points A <lambda - eps g>^2 / (2 eps)      (A: the point's reference area)
-so residual and tangent (which includes the change of the projection point and of the
-normal) are exact derivatives and the tangent is symmetric. Equations and sources in
-docs/theory.md part F.
+and eps the penalty in MPa/mm. On one facet the point's term derives from the potential
+    W = A <lambda - eps g>^2 / (2 eps)      (A: the point's reference area)
+(its tangent, with the change of the projection point and of the normal, symmetric);
+near a facet's edge the point's traction is blended over the facets that meet there,
+and at the master's rim it fades out (weights c_i, C20 and C22), and the tangent is the
+exact derivative of that residual, weights included (unsymmetric). Equations and sources
+in docs/theory.md part F.
 
 Surfaces are impermeable: nothing is added to pore-pressure rows.
 
@@ -385,111 +387,293 @@ def _fade(s, t, tol):
     return 1.0 - r * r * (3.0 - 2.0 * r)
 
 
-def fade_weights(xi: np.ndarray, tol: float) -> np.ndarray:
-    """_fade for every point (xi (n, 2)), numpy."""
-    exc = np.abs(xi).max(axis=1) - 1.0
-    if tol <= 0:
-        return np.ones(len(xi))
-    r = np.clip(exc / tol, 0.0, 1.0)
-    return np.where(exc <= 0.0, 1.0, 1.0 - r * r * (3.0 - 2.0 * r))
+@nb.njit(cache=True)
+def _phi(exc, band):
+    """Blend weight of a facet onto which a point projects with excursion exc:
+    1 for exc <= -band, 0 for exc >= band, the C1 step 1/2 - (3 r - r^3)/4 (r = exc / band)
+    between, so phi(-e) + phi(e) = 1 across a straight edge (theory C22)."""
+    if band <= 0.0:
+        return 1.0 if exc <= 0.0 else 0.0
+    r = exc / band
+    if r <= -1.0:
+        return 1.0
+    if r >= 1.0:
+        return 0.0
+    return 0.5 - 0.25 * r * (3.0 - r * r)
 
 
 @nb.njit(cache=True)
-def _fade_grad(s, t, tol):
-    """(d phi/ds, d phi/dt) of _fade: non-zero only for 0 < exc < tol (theory C20)."""
-    exc = max(abs(s), abs(t)) - 1.0
+def _dphi(exc, band):
+    if band <= 0.0:
+        return 0.0
+    r = exc / band
+    if r <= -1.0 or r >= 1.0:
+        return 0.0
+    return -0.75 * (1.0 - r * r) / band
+
+
+@nb.njit(cache=True)
+def _candidates(xsa, nrma, xc, fm, fadj, f0, s0, t0, radius, band, tol_out, cf, cxi):
+    """The point's facets to blend (theory C22): its own f0 (the search's choice) and the
+    facets sharing a node with f0 onto which it projects with exc < max(band, tol_out),
+    facing it and within the search radius. Fills cf, cxi; returns how many."""
+    cf[0] = f0
+    cxi[0, 0] = s0
+    cxi[0, 1] = t0
+    n = 1
+    if band <= 0.0:
+        return n
+    lim = max(band, tol_out)
+    P = np.empty((4, 3))
+    for j in range(fadj.shape[1]):
+        f = fadj[f0, j]
+        if f < 0:
+            break
+        for c in range(4):
+            for k in range(3):
+                P[c, k] = xc[fm[f, c], k]
+        s, t, ok = _project(P, xsa)
+        if not ok or max(abs(s), abs(t)) - 1.0 >= lim:
+            continue
+        g, nv = _gap(P, xsa, s, t)
+        if abs(g) > radius or nv[0] * nrma[0] + nv[1] * nrma[1] + nv[2] * nrma[2] >= 0.0:
+            continue
+        cf[n] = f
+        cxi[n, 0] = s
+        cxi[n, 1] = t
+        n += 1
+    return n
+
+
+@nb.njit(cache=True)
+def _dfade(exc, tol):
+    """d fade / d exc of _fade (theory C20)."""
     if exc <= 0.0 or tol <= 0.0 or exc >= tol:
-        return 0.0, 0.0
+        return 0.0
     r = exc / tol
-    dr = 6.0 * r * (r - 1.0) / tol  # d phi / d exc
-    if abs(s) >= abs(t):
-        return dr * (1.0 if s > 0 else -1.0), 0.0
-    return 0.0, dr * (1.0 if t > 0 else -1.0)
+    return 6.0 * r * (r - 1.0) / tol
 
 
 @nb.njit(cache=True)
-def _assemble(xs, xc, pn, pw, fm, facet, xi, area, eps, lam, want_K, g_touch, w, tol_out):
+def _weights(cxi, n, band, tol_out, c, dcx):
+    """c_i = w_i fade_i, w_i = phi_i / sum_j phi_j (theory C20, C22), and dc_i / dexc_j
+    (dcx, n x n). One facet, or none within the band (then all lie past it, and past
+    tol_out <= band, where the fade is 0): its rim fade alone."""
+    S = 0.0
+    for i in range(n):
+        S += _phi(max(abs(cxi[i, 0]), abs(cxi[i, 1])) - 1.0, band)
+    for i in range(n):
+        exc = max(abs(cxi[i, 0]), abs(cxi[i, 1])) - 1.0
+        fa = _fade(cxi[i, 0], cxi[i, 1], tol_out)
+        for j in range(n):
+            dcx[i, j] = 0.0
+        if n == 1 or S <= 0.0:
+            c[i] = fa if i == 0 else 0.0
+            if i == 0:
+                dcx[0, 0] = _dfade(exc, tol_out)
+            continue
+        ph = _phi(exc, band)
+        w = ph / S
+        c[i] = w * fa
+        for j in range(n):
+            excj = max(abs(cxi[j, 0]), abs(cxi[j, 1])) - 1.0
+            dw = -ph * _dphi(excj, band) / (S * S)
+            if j == i:
+                dw += _dphi(exc, band) / S
+            dcx[i, j] = fa * dw
+        dcx[i, i] += w * _dfade(exc, tol_out)
+
+
+@nb.njit(cache=True)
+def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, g_touch, w,
+              radius, band, tol_out):
     """COO contributions of the active contact points; (R_idx, R_val, rows, cols, vals, p).
 
-    Point i sits at xs[i] = sum_a pw[i, a] x[pn[i, a]]. With w = 0 (exact bracket) active
-    means lambda - eps g > -eps g_touch, so surfaces that just touch (g = 0 to round-off)
-    already carry the penalty stiffness (with zero force): a load-controlled first contact
-    from touching is solvable. With w > 0 (smoothed bracket) active means z > -w/2 and the
+    Point i sits at xs[i] = sum_a pw[i, a] x[pn[i, a]]. Its traction is blended over its
+    candidate facets (_candidates), sum_i c_i p_i A G_i with G_i = dg_i/dq; the tangent is
+    the exact derivative, including that of the weights c_i through the facets'
+    projection points (theory C20, C22). With w = 0 (exact bracket) a facet is active when
+    lambda - eps g > -eps g_touch, so surfaces that just touch (g = 0 to round-off) already
+    carry the penalty stiffness (with zero force): a load-controlled first contact from
+    touching is solvable. With w > 0 (smoothed bracket) active means z > -w/2 and the
     tangent carries dp/dz.
     """
     npt, k_s = pn.shape
-    d = 3 * (k_s + 4)
+    nmax = fadj.shape[1] + 1
+    d1 = 3 * (k_s + 4)  # one facet's block
     o = 3 * k_s
     p = np.zeros(npt)
-    dp = np.zeros(npt)
-    act = np.zeros(npt, np.bool_)
+    ncand = np.zeros(npt, np.int64)
+    CF = np.full((npt, nmax), -1, np.int64)
+    CXI = np.zeros((npt, nmax, 2))
+    CC = np.zeros((npt, nmax))
+    CP = np.zeros((npt, nmax))
+    CDP = np.zeros((npt, nmax))
+    DCX = np.zeros((npt, nmax, nmax))
     P = np.empty((4, 3))
-    Re = np.empty(d)
-    Ke = np.empty((d, d))
-    wk = np.empty((9, d))
-    na = 0
+    cf = np.empty(nmax, np.int64)
+    cxi = np.empty((nmax, 2))
+    c = np.empty(nmax)
+    dcx = np.empty((nmax, nmax))
+    nR = 0
+    nK = 0
     for a in range(npt):
-        f = facet[a]
-        if f < 0:
+        f0 = facet[a]
+        if f0 < 0:
             continue
-        for c in range(4):
-            for k in range(3):
-                P[c, k] = xc[fm[f, c], k]
-        g, _ = _gap(P, xs[a], xi[a, 0], xi[a, 1])
-        pa = lam[a] - eps[a] * g
-        if w[a] > 0.0:
-            if pa > -0.5 * w[a]:
-                p[a], dp[a] = _smooth_p(pa, w[a])
-                act[a] = True
-                na += 1
-        elif pa > -eps[a] * g_touch:
-            p[a] = max(pa, 0.0)
-            dp[a] = 1.0
-            act[a] = True
-            na += 1
-    R_idx = np.empty(d * na, np.int64)
-    R_val = np.empty(d * na)
-    nk = d * d * na if want_K else 0
-    rows = np.empty(nk, np.int64)
-    cols = np.empty(nk, np.int64)
-    vals = np.empty(nk)
-    dofs = np.empty(d, np.int64)
-    q = 0
-    for a in range(npt):
-        if not act[a]:
+        n = _candidates(xs[a], nrm[a], xc, fm, fadj, f0, xi[a, 0], xi[a, 1], radius, band,
+                        tol_out, cf, cxi)
+        _weights(cxi, n, band, tol_out, c, dcx)
+        DCX[a, :n, :n] = dcx[:n, :n]
+        any_act = False
+        for i in range(n):
+            for cc in range(4):
+                for k in range(3):
+                    P[cc, k] = xc[fm[cf[i], cc], k]
+            g, _ = _gap(P, xs[a], cxi[i, 0], cxi[i, 1])
+            z = lam[a] - eps[a] * g
+            if w[a] > 0.0:
+                if z > -0.5 * w[a]:
+                    CP[a, i], CDP[a, i] = _smooth_p(z, w[a])
+                    any_act = True
+            elif z > -eps[a] * g_touch:
+                CP[a, i] = max(z, 0.0)
+                CDP[a, i] = 1.0
+                any_act = True
+            CF[a, i] = cf[i]
+            CXI[a, i, 0] = cxi[i, 0]
+            CXI[a, i, 1] = cxi[i, 1]
+            CC[a, i] = c[i]
+            p[a] += c[i] * CP[a, i]
+        if not any_act:
             continue
-        f = facet[a]
-        for c in range(4):
-            for k in range(3):
-                P[c, k] = xc[fm[f, c], k]
-                dofs[o + 3 * c + k] = 3 * fm[f, c] + k
-        for c in range(k_s):
-            for k in range(3):
-                dofs[3 * c + k] = 3 * pn[a, c] + k
-        Aa = area[a] * _fade(xi[a, 0], xi[a, 1], tol_out)
-        _point_block(xs[a], pw[a], P, xi[a, 0], xi[a, 1], Re, Ke, want_K,
-                     -p[a] * Aa, dp[a] * eps[a] * Aa, wk)
-        if want_K and p[a] > 0.0:
-            # the fade's own variation, -p A G (dphi/dxi . dxi/dq): unsymmetric, and
-            # without it Newton converges linearly at the master's rim (theory C20)
-            fs, ft = _fade_grad(xi[a, 0], xi[a, 1], tol_out)
-            if fs != 0.0 or ft != 0.0:
-                c = -p[a] * area[a]
-                for i in range(d):
-                    for j in range(d):
-                        Ke[i, j] += c * wk[0, i] * (fs * wk[5, j] + ft * wk[6, j])
-        for i in range(d):
-            R_idx[d * q + i] = dofs[i]
-            R_val[d * q + i] = Re[i]
+        ncand[a] = n
+        dt_ = 3 * (k_s + 4 * n)
+        nR += dt_
         if want_K:
-            for i in range(d):
-                for j in range(d):
-                    r = d * d * q + d * i + j
-                    rows[r] = dofs[i]
-                    cols[r] = dofs[j]
-                    vals[r] = Ke[i, j]
-        q += 1
+            nK += dt_ * dt_
+    R_idx = np.empty(nR, np.int64)
+    R_val = np.zeros(nR)
+    rows = np.empty(nK, np.int64)
+    cols = np.empty(nK, np.int64)
+    vals = np.zeros(nK)
+    Re = np.empty(d1)
+    Ke = np.empty((d1, d1))
+    wk = np.empty((9, d1))
+    dmax = 3 * (k_s + 4 * nmax)
+    Gs = np.zeros((nmax, dmax))  # dg_i / dq in the point's combined DOF layout
+    Ex = np.zeros((nmax, dmax))  # dexc_i / dq
+    Kt = np.zeros((dmax, dmax))
+    Rt = np.zeros(dmax)
+    dofs = np.empty(dmax, np.int64)
+    qR = 0
+    qK = 0
+    for a in range(npt):
+        n = ncand[a]
+        if n == 0:
+            continue
+        dt_ = 3 * (k_s + 4 * n)
+        for cc in range(k_s):
+            for k in range(3):
+                dofs[3 * cc + k] = 3 * pn[a, cc] + k
+        for i in range(n):
+            for cc in range(4):
+                for k in range(3):
+                    dofs[o + 12 * i + 3 * cc + k] = 3 * fm[CF[a, i], cc] + k
+        Rt[:dt_] = 0.0
+        if want_K:
+            Kt[:dt_, :dt_] = 0.0
+            Gs[:n, :dt_] = 0.0
+            Ex[:n, :dt_] = 0.0
+        for i in range(n):
+            for cc in range(4):
+                for k in range(3):
+                    P[cc, k] = xc[fm[CF[a, i], cc], k]
+            ci = CC[a, i]
+            _point_block(xs[a], pw[a], P, CXI[a, i, 0], CXI[a, i, 1], Re, Ke, want_K,
+                         -CP[a, i] * area[a] * ci, CDP[a, i] * eps[a] * area[a] * ci, wk)
+            # local (slave, facet i's 4 nodes) -> combined index
+            for r in range(d1):
+                R_r = r if r < o else o + 12 * i + (r - o)
+                Rt[R_r] += Re[r]
+                if want_K:
+                    Gs[i, R_r] = wk[0, r]
+                    big = abs(CXI[a, i, 0]) >= abs(CXI[a, i, 1])
+                    sg = (1.0 if CXI[a, i, 0] > 0 else -1.0) if big else \
+                        (1.0 if CXI[a, i, 1] > 0 else -1.0)
+                    Ex[i, R_r] = sg * (wk[5, r] if big else wk[6, r])
+                    for col in range(d1):
+                        C_c = col if col < o else o + 12 * i + (col - o)
+                        Kt[R_r, C_c] += Ke[r, col]
+        if want_K:
+            # the weights' own variation: sum_i (-p_i A) G_i (x) dc_i/dq, unsymmetric; with
+            # one facet it is the rim fade's (without it Newton is linear at the rim, C20)
+            for i in range(n):
+                if CP[a, i] == 0.0:
+                    continue
+                cpa = -CP[a, i] * area[a]
+                for j in range(n):
+                    dd = DCX[a, i, j]
+                    if dd == 0.0:
+                        continue
+                    for r in range(dt_):
+                        gi = cpa * Gs[i, r] * dd
+                        if gi == 0.0:
+                            continue
+                        for col in range(dt_):
+                            Kt[r, col] += gi * Ex[j, col]
+        for r in range(dt_):
+            R_idx[qR + r] = dofs[r]
+            R_val[qR + r] = Rt[r]
+        qR += dt_
+        if want_K:
+            for r in range(dt_):
+                for col in range(dt_):
+                    rows[qK] = dofs[r]
+                    cols[qK] = dofs[col]
+                    vals[qK] = Kt[r, col]
+                    qK += 1
     return R_idx, R_val, rows, cols, vals, p
+
+
+@nb.njit(cache=True)
+def _point_tractions(xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, radius, band, tol_out):
+    """(traction sum_i c_i p_i, gap sum_i c_i g_i / sum_i c_i, sum_i c_i) of every point:
+    what _assemble applies (theory C22); gap inf and weight 0 where no facet was found."""
+    npt = xs.shape[0]
+    nmax = fadj.shape[1] + 1
+    p = np.zeros(npt)
+    gout = np.full(npt, np.inf)
+    wsum = np.zeros(npt)
+    P = np.empty((4, 3))
+    cf = np.empty(nmax, np.int64)
+    cxi = np.empty((nmax, 2))
+    c = np.empty(nmax)
+    dcx = np.empty((nmax, nmax))
+    for a in range(npt):
+        f0 = facet[a]
+        if f0 < 0:
+            continue
+        n = _candidates(xs[a], nrm[a], xc, fm, fadj, f0, xi[a, 0], xi[a, 1], radius, band,
+                        tol_out, cf, cxi)
+        _weights(cxi, n, band, tol_out, c, dcx)
+        gs = 0.0
+        cs = 0.0
+        g0 = 0.0
+        for i in range(n):
+            for cc in range(4):
+                for k in range(3):
+                    P[cc, k] = xc[fm[cf[i], cc], k]
+            g, _ = _gap(P, xs[a], cxi[i, 0], cxi[i, 1])
+            if i == 0:
+                g0 = g
+            pi, _ = _smooth_p(lam[a] - eps[a] * g, w[a])
+            p[a] += c[i] * pi
+            gs += c[i] * g
+            cs += c[i]
+        gout[a] = gs / cs if cs > 0.0 else g0
+        wsum[a] = cs
+    return p, gout, wsum
 
 
 # ------------------------------------------------------------------ geometry helpers
@@ -525,6 +709,26 @@ def nodal_normals(x: np.ndarray, fn: np.ndarray, local: np.ndarray, n_local: int
     acc = np.stack([np.bincount(idx, v[:, k], minlength=n_local) for k in range(3)], axis=1)
     nrm = np.linalg.norm(acc, axis=1, keepdims=True)
     return acc / np.where(nrm > 0, nrm, 1.0)
+
+
+def facet_neighbours(fm: np.ndarray) -> np.ndarray:
+    """(nf, k) the facets sharing at least one node with each facet (-1 padded)."""
+    nf = len(fm)
+    node, fac = fm.ravel(), np.repeat(np.arange(nf), fm.shape[1])
+    o = np.argsort(node, kind="stable")
+    node, fac = node[o], fac[o]
+    # all (facet, facet) pairs meeting at a node
+    starts = np.flatnonzero(np.r_[True, node[1:] != node[:-1]])
+    ends = np.r_[starts[1:], len(node)]
+    pairs = [np.stack(np.meshgrid(fac[a:b], fac[a:b], indexing="ij"), -1).reshape(-1, 2)
+             for a, b in zip(starts, ends, strict=True)]
+    pr = np.unique(np.concatenate(pairs), axis=0) if pairs else np.zeros((0, 2), np.int64)
+    pr = pr[pr[:, 0] != pr[:, 1]]
+    cnt = np.bincount(pr[:, 0], minlength=nf)
+    out = np.full((nf, max(int(cnt.max()) if nf else 0, 1)), -1, np.int64)
+    pos = np.arange(len(pr)) - np.repeat(np.r_[0, np.cumsum(cnt)[:-1]], cnt)
+    out[pr[:, 0], pos] = pr[:, 1]
+    return out
 
 
 def check_orientation(fn: np.ndarray, what: str):
@@ -585,6 +789,13 @@ class Contact:
     eps * smooth * h (~1e-3 M: at g = 0 the pressure is 1/8 of it, far below what counts
     as contact). It removes the active-set chattering of points that come to rest at
     g ~ 0 (first contact, the edge of a patch); 0: the exact bracket.
+    blend: half-width, in the facet's parametric coordinates (1 = half the facet), of the
+    band around a master facet's edges over which a point's traction is blended with the
+    facets next to it (theory C22). Across an edge the master's normal jumps by the
+    facets' angle; without the blend a point crossing it switches facet and its force
+    turns at once, a jump in the residual that holds Newton at a floor (on a curved
+    master of ~7 deg per facet, 1e-1 of the point's force). 0 (default): no blend, a point
+    uses its one facet; otherwise in [tol_outside, 1).
     """
 
     def __init__(self, name: str, slave: str, master, penalty: float = 10.0,
@@ -592,7 +803,7 @@ class Contact:
                  al_tol: float = 0.01, gap_tol: float | None = None, max_augment: int = 25,
                  search_radius: float | None = None, tied: bool = False,
                  integration: str = "gauss", n_gauss: int = 2, tol_outside: float = 0.05,
-                 smooth: float = 1e-4):
+                 smooth: float = 1e-4, blend: float = 0.0):
         self.name = name
         self.slave = slave
         self.master = master
@@ -608,13 +819,16 @@ class Contact:
         self.n_gauss = n_gauss
         self.tol_outside = tol_outside
         self.smooth = float(smooth)
+        self.blend = float(blend)
         self.n_augment = 0
         self.augment_log: list[tuple[float, float]] = []  # (rel. multiplier change, max penetration)
 
     @property
     def symmetric(self) -> bool:
-        """The fade at the master's rim (C20) makes the tangent unsymmetric."""
-        return self.tied or not isinstance(self.master, str) or self.tol_outside <= 0
+        """The fade at the master's rim (C20) and the facet blend (C22) make the tangent
+        unsymmetric."""
+        return self.tied or not isinstance(self.master, str) or \
+            (self.tol_outside <= 0 and self.blend == 0)
 
     # -------------------------------------------------------------- setup
     def setup(self, system):
@@ -626,6 +840,9 @@ class Contact:
             raise ModelError(f"{what}: penalty_value must be > 0 MPa/mm, got {self.penalty_value}")
         if not (np.isfinite(self.smooth) and self.smooth >= 0):
             raise ModelError(f"{what}: smooth must be >= 0 MPa, got {self.smooth}")
+        if not (self.blend == 0 or (np.isfinite(self.blend) and self.tol_outside <= self.blend < 1)):
+            raise ModelError(f"{what}: blend must be 0 (off) or in [tol_outside, 1) = "
+                             f"[{self.tol_outside}, 1), got {self.blend}")
         if self.integration not in ("node", "gauss"):
             raise ModelError(f"{what}: integration must be 'node' or 'gauss', got {self.integration!r}")
         if self.integration == "gauss" and not (1 <= int(self.n_gauss) <= 8):
@@ -715,6 +932,7 @@ class Contact:
                 f"node(s) (e.g. node {int(shared[0])}); contact surfaces belong to separate "
                 "bodies: split the nodes (or use a tie / one mesh instead of contact)")
         self.fm = np.ascontiguousarray(fm)
+        self._fadj = facet_neighbours(self.fm)
         edges = X[fm] - X[np.roll(fm, -1, axis=1)]
         h_m = float(np.linalg.norm(edges, axis=2).mean())
         self.radius = float(self.search_radius) if self.search_radius else h_m
@@ -800,13 +1018,20 @@ class Contact:
             return (xs - self._plane(t)) @ self._pn
         return self._search(xc)[2]
 
-    def _gaps_and_fade(self, system, x, t):
-        """Gap and rim-fade weight (C20) of every contact point: the traction a point
-        carries is fade * p (1 against a rigid plane)."""
+    def _tractions(self, system, x, t):
+        """(gap, pressure) of every contact point as the residual has them: against a
+        master surface blended over the point's facets with the rim fade (C20, C22), the
+        gap the weighted mean of its facets' gaps."""
         if self.rigid:
-            return self.gaps(system, x, t), 1.0
-        _, xi, g = self._search(self._coords(system, x))
-        return g, fade_weights(xi, self.tol_outside)
+            g = self.gaps(system, x, t)
+            return g, smooth_pressure(self._lam_points() - self.peps * g, self._w)[0]
+        xc = self._coords(system, x)
+        xs, nrm = self._points(xc)
+        facet, xi, _ = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
+        p, g, _ = _point_tractions(xs, nrm, xc, self.fm, self._fadj, facet, xi,
+                                   self._lam_points(), self.peps, self._w, self.radius,
+                                   self.blend, self.tol_outside)
+        return g, p
 
     def evaluate(self, system, x, t, want_K):
         self._t = t
@@ -818,8 +1043,9 @@ class Contact:
         pts = self._points(xc)
         facet, xi, _ = self._search(xc, pts)
         ri, rv, rows, cols, vals, _ = _assemble(
-            pts[0], xc, self.pn, self.pw, self.fm, facet, xi, self.parea,
-            self.peps, self._lam_points(), want_K, self._g_touch, self._w, self.tol_outside)
+            pts[0], pts[1], xc, self.pn, self.pw, self.fm, self._fadj, facet, xi, self.parea,
+            self.peps, self._lam_points(), want_K, self._g_touch, self._w, self.radius,
+            self.blend, self.tol_outside)
         if not want_K:
             return Contribution(ri, rv)
         return Contribution(ri, rv, rows, cols, vals)
@@ -877,16 +1103,14 @@ class Contact:
             return False
         if self.tied:
             return self._augment_tie(system, x)
-        g, fade = self._gaps_and_fade(system, x, getattr(self, "_t", 0.0))
+        g, pp = self._tractions(system, x, getattr(self, "_t", 0.0))
         gn = self._nodal_gap(g)
         # the multipliers follow the traction the points really carry: a point faded at
         # the master's rim (C20) cannot close its gap, and an update from its full trial
         # pressure would raise its multiplier at every update without converging
         if self._mass_lu is None:  # node points: the node's own pressure
-            lam_new = fade * smooth_pressure(self.lam - self.eps_node * gn,
-                                             self.eps_node * self._g_smooth)[0]
+            lam_new = pp
         else:  # L2 projection of the point pressures onto the nodes
-            pp = fade * smooth_pressure(self._lam_points() - self.peps * g, self._w)[0]
             f = np.bincount(self._plocal.ravel(), (self.pw * (pp * self.parea)[:, None]).ravel(),
                             minlength=len(self.lam))
             lam_new = np.maximum(self._mass_lu.solve(f), 0.0)
@@ -924,8 +1148,7 @@ class Contact:
     def point_pressures(self, system, x, t=None):
         """(gap, pressure) of every contact point; p = fade <lambda - eps g> (C20)."""
         t = getattr(self, "_t", 0.0) if t is None else t
-        g, fade = self._gaps_and_fade(system, x, t)
-        return g, fade * smooth_pressure(self._lam_points() - self.peps * g, self._w)[0]
+        return self._tractions(system, x, t)
 
     def _lam_points(self) -> np.ndarray:
         return np.einsum("pa,pa->p", self.pw, self.lam[self._plocal])
