@@ -211,11 +211,44 @@ def test_alternative_tolerance_accepts_a_residual_floor_after_late_iters(tmp_pat
     ref = solve(replace(base, options=replace(base.options, rtol=1e-8)), str(tmp_path / "ref.h5"))
     assert not any(lg.late for lg in ref.logs)
     a, b = read_results(tmp_path / "late.h5"), read_results(tmp_path / "ref.h5")
-    # rtol_late times the load carried: the sum of the force reactions' magnitudes, taken
-    # at the increment's first iterate (within 5 % of the accepted state's here); their
-    # 2-norm, which falls with mesh refinement, would be 40 % lower
+    # rtol_late times the load carried: the sum of the force reactions' magnitudes at the
+    # iterate judged (the accepted state's); their 2-norm, which falls with mesh
+    # refinement, would be 40 % lower
     r = a["reaction"][:, :, :3]
     load, l2 = np.abs(r).sum(axis=(1, 2)), np.linalg.norm(r.reshape(len(r), -1), axis=1)
-    assert [lg.tol[0] for lg in s.logs] == pytest.approx(1e-8 * load, rel=0.05)
+    assert [lg.tol[0] for lg in s.logs] == pytest.approx(1e-8 * load, rel=1e-9)
     assert np.all(l2 < 0.7 * load)
     assert np.abs(a["u"] - b["u"]).max() < 1e-9
+
+
+def test_load_force_scale_judges_forces_against_the_load_carried(tmp_path):
+    """SolverOptions(force_scale="load"): the force tolerance is rtol times the sum of the
+    force reactions' magnitudes at the iterate judged, not the first residual (a poor
+    start must not loosen it); an unknown scale is refused by name."""
+    from dataclasses import replace
+
+    from msfe.fe.model import ModelError, SolverOptions
+
+    mesh = structured_box(1, 1, 8, (1.0, 1.0, 1.0))
+    base = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                 prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                             Prescribed("zmin", "uz"),
+                             Prescribed("zmax", "uz", -0.3, ramp(0.0, 1.0))],
+                 steps=[Step("squash", 1.0, 0.25)],
+                 options=SolverOptions(rtol=1e-6, etol=None, dtol=None, predictor=False))
+    res = solve(base, str(tmp_path / "res.h5"))
+    load = solve(replace(base, options=replace(base.options, force_scale="load")),
+                 str(tmp_path / "load.h5"))
+    r = read_results(tmp_path / "load.h5")["reaction"][:, :, :3]
+    carried = np.abs(r).sum(axis=(1, 2))
+    for lr, ll, c in zip(res.logs, load.logs, carried, strict=True):
+        # without the predictor the first iterate is the last state with the new top
+        # displacement, all of it in the top element layer: a first residual far above
+        # the reactions
+        assert lr.tol[0] >= 1e-6 * lr.residuals[0][0]
+        assert lr.residuals[0][0] > 2 * c
+        assert ll.tol[0] == pytest.approx(1e-6 * c, rel=1e-9)
+        assert ll.tol[0] < 0.5 * lr.tol[0]
+    with pytest.raises(ModelError, match="force_scale must be"):
+        solve(replace(base, options=replace(base.options, force_scale="first")),
+              str(tmp_path / "bad.h5"))

@@ -189,7 +189,13 @@ class Step:
 
 @dataclass
 class SolverOptions:
-    rtol: float = 1e-8  # residual norm relative to the first residual of the increment
+    rtol: float = 1e-8  # residual norm relative to force_scale
+    # force_scale: what rtol (and rtol_late) are relative to. "residual": the larger of the
+    # increment's first residual and the 2-norm of the force reactions; "load": the load
+    # the model carries, the sum of the force reactions' magnitudes (the first residual
+    # where there are none). A poor start makes the first residual large (the knee's
+    # extrapolated start, 1e4-1e5 with its N mm moment rows), and with it the tolerance.
+    force_scale: str = "residual"
     atol_u: float = 1e-9  # N, absolute floor on the force residual norm (scaled below)
     atol_p: float = 1e-12  # mm^3, absolute floor on the volume residual norm
     etol: float | None = 1e-6  # energy |dx . R| of the last correction / of the first; None: off
@@ -206,8 +212,8 @@ class SolverOptions:
     # (CalculiX's and Abaqus's R_p, used after I_P = 9 iterations in place of R_n): a
     # residual held at a floor by non-smooth contact, e.g. a point on the edge between
     # two master facets whose normals differ (theory A, "Convergence"), is accepted at it
-    # instead of cutting back to dt_min; relative to the reactions (the first residual
-    # where there are none); None: off
+    # instead of cutting back to dt_min; relative to the sum of the force reactions'
+    # magnitudes (the first residual where there are none); None: off
     rtol_late: float | None = None
     late_iters: int = 9
     line_search: bool = True

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from msfe.fe.linear import LinearSolver, LinearSolverError
-from msfe.fe.model import Model
+from msfe.fe.model import Model, ModelError
 from msfe.fe.results import ResultsWriter
 from msfe.fe.system import System
 
@@ -118,6 +118,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     opt = system.model.options
     x = x.copy()
     res = []
+    tol0 = None  # the tolerances from the first iterate (force_scale "residual")
     tol = None
     late = False  # the alternative tolerance rtol_late is in force
     e0 = None
@@ -152,20 +153,21 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         res.append((nu_, np_))
         if not (np.isfinite(nu_) and np.isfinite(np_)):
             return False, x, ev, None, IncrementLog(step, t, dt, res, False, "non-finite residual")
-        if tol is None:
-            # force reactions only: a prescribed rotation's moment reaction is in N mm
-            # (the knee's flexion moment, ~1e4-1e5 N mm, made the tolerances 8-80 N)
-            rf = react[~system.is_rot[fixed]] if react.size else react
-            fscale = float(np.linalg.norm(rf)) if rf.size else 0.0
-            tol = (max(opt.rtol * max(nu_, fscale), opt.atol_u), max(opt.rtol * np_, opt.atol_p))
-            # the alternative tolerance is relative to the load carried, the sum of the
-            # force reactions' magnitudes (not their 2-norm, which falls as 1/sqrt(n) with
-            # mesh refinement), where there are any: a large first residual (a poor start)
-            # must not loosen it
-            f1 = float(np.abs(rf).sum()) if rf.size else 0.0
-            late_scale = f1 if f1 > 0 else nu_
-        if opt.rtol_late is not None and it - it_aug == opt.late_iters:
-            tol = (max(opt.rtol_late * late_scale, tol[0]), tol[1])
+        # force reactions only: a prescribed rotation's moment reaction is in N mm (the
+        # knee's flexion moment, ~1e4-1e5 N mm, made the tolerances 8-80 N). The load
+        # carried is the sum of their magnitudes (not their 2-norm, which falls as
+        # 1/sqrt(n) with mesh refinement) at the current iterate: at a poor start (the
+        # first iterate) the residual and the reactions are both far from the answer
+        rf = react[~system.is_rot[fixed]] if react.size else react
+        f1 = float(np.abs(rf).sum()) if rf.size else 0.0
+        if tol0 is None:
+            nu0 = nu_
+            fscale = max(nu_, float(np.linalg.norm(rf)) if rf.size else 0.0)
+            tol0 = (max(opt.rtol * fscale, opt.atol_u), max(opt.rtol * np_, opt.atol_p))
+        load = f1 if f1 > 0 else nu0
+        tol = tol0 if opt.force_scale == "residual" else (max(opt.rtol * load, opt.atol_u), tol0[1])
+        if opt.rtol_late is not None and (late or it - it_aug >= opt.late_iters):
+            tol = (max(opt.rtol_late * load, tol[0]), tol[1])
             late = True
         ok = nu_ <= tol[0] and np_ <= tol[1]
         if ok and last_dx is not None:
@@ -335,6 +337,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     t_start = _time.perf_counter()
     system = system or System(model)
     opt = model.options
+    if opt.force_scale not in ("residual", "load"):
+        raise ModelError(f"SolverOptions.force_scale must be 'residual' or 'load', "
+                         f"got {opt.force_scale!r}")
     lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads)
     writer = ResultsWriter(results, system, resume=resume) if results else None
     summary = RunSummary()
