@@ -933,6 +933,7 @@ class Contact:
                 "bodies: split the nodes (or use a tie / one mesh instead of contact)")
         self.fm = np.ascontiguousarray(fm)
         self._fadj = facet_neighbours(self.fm)
+        self._fadj0 = np.zeros((len(self.fm), 0), np.int64)  # no blend: one facet per point
         edges = X[fm] - X[np.roll(fm, -1, axis=1)]
         h_m = float(np.linalg.norm(edges, axis=2).mean())
         self.radius = float(self.search_radius) if self.search_radius else h_m
@@ -1018,6 +1019,10 @@ class Contact:
             return (xs - self._plane(t)) @ self._pn
         return self._search(xc)[2]
 
+    def _neighbours(self):
+        """The facets a point's traction may be blended over (none without the blend)."""
+        return self._fadj if self.blend > 0 else self._fadj0
+
     def _tractions(self, system, x, t):
         """(gap, pressure) of every contact point as the residual has them: against a
         master surface blended over the point's facets with the rim fade (C20, C22), the
@@ -1028,7 +1033,7 @@ class Contact:
         xc = self._coords(system, x)
         xs, nrm = self._points(xc)
         facet, xi, _ = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
-        p, g, _ = _point_tractions(xs, nrm, xc, self.fm, self._fadj, facet, xi,
+        p, g, _ = _point_tractions(xs, nrm, xc, self.fm, self._neighbours(), facet, xi,
                                    self._lam_points(), self.peps, self._w, self.radius,
                                    self.blend, self.tol_outside)
         return g, p
@@ -1043,7 +1048,7 @@ class Contact:
         pts = self._points(xc)
         facet, xi, _ = self._search(xc, pts)
         ri, rv, rows, cols, vals, _ = _assemble(
-            pts[0], pts[1], xc, self.pn, self.pw, self.fm, self._fadj, facet, xi, self.parea,
+            pts[0], pts[1], xc, self.pn, self.pw, self.fm, self._neighbours(), facet, xi, self.parea,
             self.peps, self._lam_points(), want_K, self._g_touch, self._w, self.radius,
             self.blend, self.tol_outside)
         if not want_K:
