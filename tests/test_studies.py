@@ -135,6 +135,9 @@ def test_unknown_or_bad_options_are_named(tmp_path):
         load_study(study_file(tmp_path, options='[options]\nstance_end = "short"\n'))
     with pytest.raises(StudyError, match=r"frames = 1 must be at least 2"):
         load_study(study_file(tmp_path, options="[options]\nframes = 1\n"))
+    with pytest.raises(StudyError, match=r"contact_blend = 1.5 must be 0 \(off\) or in"):
+        load_study(study_file(tmp_path, options="[options]\ncontact_blend = 1.5\n"))
+    assert load_study(study_file(tmp_path, options="[options]\ncontact_blend = 0\n"))
 
 
 def test_a_recipe_that_does_not_mesh_is_named(tmp_path):
@@ -184,3 +187,26 @@ def test_an_incomplete_material_set_is_refused(tmp_path):
         assert "incomplete" in str(exc)
     else:
         assert load_study(f).materials == lib
+
+
+def test_contact_blend_option_reaches_the_knee_contact_pairs(tmp_path):
+    """[options] contact_blend sets Contact.blend on every contact pair of the trial model
+    (the paper-sized default study sets 0.1); a value outside Contact's range is refused
+    when the model is set up."""
+    from dataclasses import replace
+
+    from msfe.fe.contact import Contact
+    from msfe.fe.model import ModelError
+    from msfe.fe.system import System
+    from msfe.studies.study import load_study, trial_specs
+    from msfe.studies.trial import build_trial_model
+
+    assert load_study(FE_MODELS / "default_knee" / "study.toml").options["contact_blend"] == 0.1
+    spec = trial_specs(load_study(COARSE), tmp_path)[0]
+    assert spec.contact_blend == 0.0
+    model = build_trial_model(replace(spec, contact_blend=0.2, frames=2))[3]
+    blends = {i.blend for i in model.interactions if isinstance(i, Contact)}
+    assert blends == {0.2}
+    model = build_trial_model(replace(spec, contact_blend=0.01, frames=2))[3]
+    with pytest.raises(ModelError, match="blend must be 0"):
+        System(model)

@@ -48,7 +48,7 @@ source, function, file contents and options is reused instead of remade.
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); max_iter, linear_solver (solver options);
-xdmf_every.
+xdmf_every; contact_blend (the knee's contact pairs, Contact.blend).
 
 Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
 from its metadata; the axial force against the body weight) and plotted with its axial
@@ -79,6 +79,8 @@ OPTIONS = {  # key -> (type, meaning)
     "max_iter": (int, "Newton iterations per increment before a cut-back"),
     "linear_solver": (str, "auto | pardiso | superlu | amg"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
+    "contact_blend": (float, "blend of contact tractions across master facet edges, 0 "
+                             "(off, default) or 0.05-0.99 (docs/theory.md C22)"),
 }
 # source -> (function of msfe.ms.loads, required path keys, optional path keys, other keys);
 # key -> meaning, for the error messages
@@ -340,8 +342,12 @@ def _options(path, o: dict) -> dict:
             ok = True
         if not ok:
             raise StudyError(f"{path}: [options] {k} = {v!r} must be a {typ.__name__}")
-        if typ in (int, float) and v <= 0:
+        if typ in (int, float) and v <= 0 and k != "contact_blend":
             raise StudyError(f"{path}: [options] {k} = {v!r} must be positive")
+    b = o.get("contact_blend", 0.0)
+    if b != 0 and not 0.05 <= b < 1:  # Contact.blend: 0 or in [tol_outside, 1)
+        raise StudyError(f"{path}: [options] contact_blend = {b!r} must be 0 (off) or in "
+                         "[0.05, 1) (a band in facet coordinates, docs/theory.md C22)")
     if "frames" in o and o["frames"] < 2:
         raise StudyError(f"{path}: [options] frames = {o['frames']} must be at least 2")
     return dict(o)
@@ -468,6 +474,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
                 frames=o.get("frames"), stance_end=o.get("stance_end"),
                 frames_per_increment=int(o.get("frames_per_increment", 1)), solver=solver,
                 dt_min=o.get("dt_min"), xdmf_every=int(o.get("xdmf_every", 1)),
+                contact_blend=float(o.get("contact_blend", 0.0)),
                 resume=resume, verbose=verbose))
     return specs
 

@@ -40,6 +40,7 @@ class TrialSpec:
     solver: dict = field(default_factory=dict)  # SolverOptions overrides (max_iter, ...)
     dt_min: float | None = None  # s, smallest step of every step (None: the solver's)
     xdmf_every: int = 1
+    contact_blend: float = 0.0  # Contact.blend of the knee's contact pairs (theory C22)
     resume: bool = False
     verbose: bool = True  # print the per-increment lines (worker processes)
 
@@ -119,6 +120,12 @@ def build_trial_model(spec: TrialSpec):
                              frames_per_increment=spec.frames_per_increment, damping=DAMPING)
     if spec.solver:
         model = replace(model, options=replace(model.options, **spec.solver))
+    if spec.contact_blend:
+        from msfe.fe.contact import Contact
+
+        for inter in model.interactions:
+            if isinstance(inter, Contact):
+                inter.blend = float(spec.contact_blend)
     if spec.dt_min is not None:
         model = replace(model, steps=[replace(s, dt_min=min(spec.dt_min, s.dt))
                                       for s in model.steps])
