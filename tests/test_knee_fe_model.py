@@ -55,7 +55,7 @@ def test_msfe_solve_settings_differ_from_the_exported_model_only_where_stated(mo
     al_default = Contact("x", slave="a", master="b").al_tol
     assert {i.al_tol for i in plain.interactions if isinstance(i, Contact)} == {al_default}
     assert {i.al_tol for i in own.interactions if isinstance(i, Contact)} == {KNEE_AL_TOL}
-    assert own.options.rtol_late == 5e-4 and own.options.late_iters == 9
+    assert own.options.rtol_late == 1e-3 and own.options.late_iters == 9
     assert own.options.force_scale == "load"
 
 

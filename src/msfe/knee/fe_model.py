@@ -75,11 +75,12 @@ CONTACT_SMOOTH = 1e-3
 # force_scale "load": forces to 1e-4 of the load carried (the summed magnitudes of the
 # tibial-bone reactions, ~1.7x the joint load: 0.1-0.45 N over the stance), not of the
 # first residual, which the extrapolated start makes 1e4-1e5 (its N mm moment rows)
-# rtol_late: after 9 iterations of one Newton solve, 5e-4 of it (~1e-3 of the joint load):
-# on the paper-sized knee a meniscal point on the edge between two femoral facets
-# (normals ~7 deg apart) switches facet between iterations and holds the residual at
-# 0.3-0.8 N at any time step (docs/theory.md part H, section 5)
-KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=5e-4, force_scale="load", etol=None,
+# rtol_late: after 9 iterations of one Newton solve, 1e-3 of it (0.6-4.4 N, 1.7e-3 of the
+# joint load): a meniscal point on the edge between two femoral facets switches facet
+# between iterations and holds the residual at a floor at any time step (paper-sized
+# knee 0.3-2 N, coarse knee ~1 N at t = 0.53 s, where 5e-4 stopped the stance; docs/
+# theory.md part H, section 5; the facet blend C22 removes the floor)
+KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
