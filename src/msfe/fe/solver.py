@@ -165,7 +165,9 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             fscale = max(nu_, float(np.linalg.norm(rf)) if rf.size else 0.0)
             tol0 = (max(opt.rtol * fscale, opt.atol_u), max(opt.rtol * np_, opt.atol_p))
         load = f1 if f1 > 0 else nu0
-        tol = tol0 if opt.force_scale == "residual" else (max(opt.rtol * load, opt.atol_u), tol0[1])
+        tol_main = tol0 if opt.force_scale == "residual" else \
+            (max(opt.rtol * load, opt.atol_u), tol0[1])
+        tol = tol_main
         if opt.rtol_late is not None and (late or it - it_aug >= opt.late_iters):
             tol = (max(opt.rtol_late * load, tol[0]), tol[1])
             late = True
@@ -187,9 +189,10 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                 longest, it_aug = max(longest, it - it_aug), it
                 want_K = False
                 continue
+            # flagged only where the alternative tolerance let it pass
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
-                                                         late=late)
+                                                         late=late and nu_ > tol_main[0])
         if it - it_aug == opt.max_iter or it == max_total:
             break
         if K is None:  # a multiplier update moved the residual past the tolerance
