@@ -71,8 +71,17 @@ def main():
     h5 = str(Path(spec.out) / "results.h5")
     status, diagnosis, t1 = "done", "", time.perf_counter()
     lines = []  # the solver's progress lines: what is known of a run the time budget ends
+    deadline = t1 + args.max_seconds if args.max_seconds else None
+
+    def progress(line):
+        # the budget is also checked here, once per increment: on the paper-sized knee the
+        # timer's interrupt_main was never delivered (a 51 min run went on past 45 min)
+        lines.append(line)
+        if deadline is not None and time.perf_counter() > deadline:
+            raise KeyboardInterrupt
+
     try:
-        summary = solve(model, h5, progress=lines.append)
+        summary = solve(model, h5, progress=progress)
     except ConvergenceError as exc:
         summary, status, diagnosis = exc.summary, "stopped", str(exc)[:300]
     except KeyboardInterrupt:
