@@ -502,56 +502,17 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
     nmax = fadj.shape[1] + 1
     d1 = 3 * (k_s + 4)  # one facet's block
     o = 3 * k_s
-    p = np.zeros(npt)
-    ncand = np.zeros(npt, np.int64)
-    CF = np.full((npt, nmax), -1, np.int64)
-    CXI = np.zeros((npt, nmax, 2))
-    CC = np.zeros((npt, nmax))
-    CP = np.zeros((npt, nmax))
-    CDP = np.zeros((npt, nmax))
-    DCX = np.zeros((npt, nmax, nmax))
+    ncand, CF, CXI, CC, CP, CDP, DCX, p, _ = _point_states(
+        xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, g_touch, radius, band, tol_out)
     P = np.empty((4, 3))
-    cf = np.empty(nmax, np.int64)
-    cxi = np.empty((nmax, 2))
-    c = np.empty(nmax)
-    dcx = np.empty((nmax, nmax))
     nR = 0
     nK = 0
     for a in range(npt):
-        f0 = facet[a]
-        if f0 < 0:
-            continue
-        n = _candidates(xs[a], nrm[a], xc, fm, fadj, f0, xi[a, 0], xi[a, 1], radius, band,
-                        tol_out, cf, cxi)
-        _weights(cxi, n, band, tol_out, c, dcx)
-        DCX[a, :n, :n] = dcx[:n, :n]
-        any_act = False
-        for i in range(n):
-            for cc in range(4):
-                for k in range(3):
-                    P[cc, k] = xc[fm[cf[i], cc], k]
-            g, _ = _gap(P, xs[a], cxi[i, 0], cxi[i, 1])
-            z = lam[a] - eps[a] * g
-            if w[a] > 0.0:
-                if z > -0.5 * w[a]:
-                    CP[a, i], CDP[a, i] = _smooth_p(z, w[a])
-                    any_act = True
-            elif z > -eps[a] * g_touch:
-                CP[a, i] = max(z, 0.0)
-                CDP[a, i] = 1.0
-                any_act = True
-            CF[a, i] = cf[i]
-            CXI[a, i, 0] = cxi[i, 0]
-            CXI[a, i, 1] = cxi[i, 1]
-            CC[a, i] = c[i]
-            p[a] += c[i] * CP[a, i]
-        if not any_act:
-            continue
-        ncand[a] = n
-        dt_ = 3 * (k_s + 4 * n)
-        nR += dt_
-        if want_K:
-            nK += dt_ * dt_
+        dt_ = 3 * (k_s + 4 * ncand[a])
+        if ncand[a] > 0:
+            nR += dt_
+            if want_K:
+                nK += dt_ * dt_
     R_idx = np.empty(nR, np.int64)
     R_val = np.zeros(nR)
     rows = np.empty(nK, np.int64)
@@ -592,16 +553,16 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
             ci = CC[a, i]
             _point_block(xs[a], pw[a], P, CXI[a, i, 0], CXI[a, i, 1], Re, Ke, want_K,
                          -CP[a, i] * area[a] * ci, CDP[a, i] * eps[a] * area[a] * ci, wk)
+            # dexc/dq = sign(s) ds/dq where |s| >= |t|, else sign(t) dt/dq (rows 5, 6 of wk)
+            al = 0 if abs(CXI[a, i, 0]) >= abs(CXI[a, i, 1]) else 1
+            sg = 1.0 if CXI[a, i, al] > 0 else -1.0
             # local (slave, facet i's 4 nodes) -> combined index
             for r in range(d1):
                 R_r = r if r < o else o + 12 * i + (r - o)
                 Rt[R_r] += Re[r]
                 if want_K:
                     Gs[i, R_r] = wk[0, r]
-                    big = abs(CXI[a, i, 0]) >= abs(CXI[a, i, 1])
-                    sg = (1.0 if CXI[a, i, 0] > 0 else -1.0) if big else \
-                        (1.0 if CXI[a, i, 1] > 0 else -1.0)
-                    Ex[i, R_r] = sg * (wk[5, r] if big else wk[6, r])
+                    Ex[i, R_r] = sg * wk[5 + al, r]
                     for col in range(d1):
                         C_c = col if col < o else o + 12 * i + (col - o)
                         Kt[R_r, C_c] += Ke[r, col]
@@ -637,14 +598,25 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
 
 
 @nb.njit(cache=True)
-def _point_tractions(xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, radius, band, tol_out):
-    """(traction sum_i c_i p_i, gap sum_i c_i g_i / sum_i c_i, sum_i c_i) of every point:
-    what _assemble applies (theory C22); gap inf and weight 0 where no facet was found."""
+def _point_states(xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, g_touch, radius, band,
+                  tol_out):
+    """Per point, its blended facets and what each carries (theory C20, C22): ncand (the
+    number of facets where any is active, else 0), facets CF, projections CXI, weights
+    CC = c_i, pressures CP and dp/dz CDP, dc_i/dexc_j DCX; the traction p = sum_i c_i p_i
+    and the gap sum_i c_i g_i / sum_i c_i (the first facet's where all weights are 0, inf
+    without a facet). With w = 0 (exact bracket) a facet is active when
+    lambda - eps g > -eps g_touch; with w > 0 when z > -w/2."""
     npt = xs.shape[0]
     nmax = fadj.shape[1] + 1
+    ncand = np.zeros(npt, np.int64)
+    CF = np.full((npt, nmax), -1, np.int64)
+    CXI = np.zeros((npt, nmax, 2))
+    CC = np.zeros((npt, nmax))
+    CP = np.zeros((npt, nmax))
+    CDP = np.zeros((npt, nmax))
+    DCX = np.zeros((npt, nmax, nmax))
     p = np.zeros(npt)
     gout = np.full(npt, np.inf)
-    wsum = np.zeros(npt)
     P = np.empty((4, 3))
     cf = np.empty(nmax, np.int64)
     cxi = np.empty((nmax, 2))
@@ -657,6 +629,8 @@ def _point_tractions(xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, radius, band
         n = _candidates(xs[a], nrm[a], xc, fm, fadj, f0, xi[a, 0], xi[a, 1], radius, band,
                         tol_out, cf, cxi)
         _weights(cxi, n, band, tol_out, c, dcx)
+        DCX[a, :n, :n] = dcx[:n, :n]
+        any_act = False
         gs = 0.0
         cs = 0.0
         g0 = 0.0
@@ -667,13 +641,26 @@ def _point_tractions(xs, nrm, xc, fm, fadj, facet, xi, lam, eps, w, radius, band
             g, _ = _gap(P, xs[a], cxi[i, 0], cxi[i, 1])
             if i == 0:
                 g0 = g
-            pi, _ = _smooth_p(lam[a] - eps[a] * g, w[a])
-            p[a] += c[i] * pi
+            z = lam[a] - eps[a] * g
+            if w[a] > 0.0:
+                if z > -0.5 * w[a]:
+                    CP[a, i], CDP[a, i] = _smooth_p(z, w[a])
+                    any_act = True
+            elif z > -eps[a] * g_touch:
+                CP[a, i] = max(z, 0.0)
+                CDP[a, i] = 1.0
+                any_act = True
+            CF[a, i] = cf[i]
+            CXI[a, i, 0] = cxi[i, 0]
+            CXI[a, i, 1] = cxi[i, 1]
+            CC[a, i] = c[i]
+            p[a] += c[i] * CP[a, i]
             gs += c[i] * g
             cs += c[i]
         gout[a] = gs / cs if cs > 0.0 else g0
-        wsum[a] = cs
-    return p, gout, wsum
+        if any_act:
+            ncand[a] = n
+    return ncand, CF, CXI, CC, CP, CDP, DCX, p, gout
 
 
 # ------------------------------------------------------------------ geometry helpers
@@ -1033,10 +1020,10 @@ class Contact:
         xc = self._coords(system, x)
         xs, nrm = self._points(xc)
         facet, xi, _ = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
-        p, g, _ = _point_tractions(xs, nrm, xc, self.fm, self._neighbours(), facet, xi,
-                                   self._lam_points(), self.peps, self._w, self.radius,
-                                   self.blend, self.tol_outside)
-        return g, p
+        st = _point_states(xs, nrm, xc, self.fm, self._neighbours(), facet, xi,
+                           self._lam_points(), self.peps, self._w, self._g_touch,
+                           self.radius, self.blend, self.tol_outside)
+        return st[8], st[7]
 
     def evaluate(self, system, x, t, want_K):
         self._t = t
