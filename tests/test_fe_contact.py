@@ -535,3 +535,41 @@ def test_blend_outside_its_range_is_refused():
         c = C.Contact("c", slave="top.zmin", master="bottom.zmax", blend=b)
         with pytest.raises(ModelError, match="blend must be 0"):
             System(_two_blocks([c]))
+
+
+def test_early_multiplier_updates_reach_the_same_state_in_fewer_solves(tmp_path):
+    """SolverOptions.augment_at: the augmented-Lagrangian updates start once the residual
+    is below augment_at x the tolerance instead of at it. A neo-Hookean block pressed onto
+    a rigid flat (finite strain, so each Newton solve takes several iterations) ends at
+    the same state, multipliers converged to al_tol and the residual at the tolerance,
+    in fewer Newton solves."""
+    from dataclasses import replace
+
+    from msfe.fe.results import read_results
+    from msfe.fe.solver import solve
+
+    mesh = structured_box(2, 2, 2, size=(1.0, 1.0, 0.5))
+    runs = {}
+    for at in (1.0, 1e4):
+        c = C.Contact("flat", slave="zmin", master=C.RigidPlane((0, 0, 0), (0, 0, 1)),
+                      augmented=True, al_tol=1e-7, penalty=1.0)
+        model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                      prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy")],
+                      pressures=[Pressure("zmax", 0.3, follower=False)],
+                      steps=[Step("s", 1.0, 0.5)],
+                      options=SolverOptions(rtol=1e-11, etol=None, dtol=None, max_iter=30),
+                      interactions=[c])
+        model = replace(model, options=replace(model.options, augment_at=at))
+        system = System(model)
+        s = solve(model, str(tmp_path / f"r{at}.h5"), system=system)
+        x = read_results(tmp_path / f"r{at}.h5")["u"][-1].ravel()
+        g, p = c.point_pressures(system, x, 1.0)
+        runs[at] = (s, x, p, c)
+        assert s.cutbacks == 0
+        for lg in s.logs:
+            assert lg.residuals[-1][0] <= lg.tol[0]
+        assert c.augment_log[-1][0] <= 1e-7  # the accepted multipliers needed no update
+    (s1, x1, p1, _), (s2, x2, p2, _) = runs[1.0], runs[1e4]
+    assert p1.max() > 0.25 and np.abs(p2 - p1).max() < 1e-6 * p1.max()
+    assert np.abs(x2 - x1).max() < 1e-7
+    assert s2.iterations < s1.iterations

@@ -216,6 +216,12 @@ class SolverOptions:
     # magnitudes (the first residual where there are none); None: off
     rtol_late: float | None = None
     late_iters: int = 9
+    # augmented-Lagrangian multiplier updates may be made once the residual is below
+    # augment_at times the tolerance (1: only at a converged state). An update moves the
+    # residual by far more than the tolerance (the knee: to 20-50 N from 0.1-0.5 N), so
+    # converging tightly before it costs iterations that the update undoes; the increment
+    # is accepted only at the tolerance with multipliers that need no further update
+    augment_at: float = 1.0
     line_search: bool = True
     ls_tol: float = 0.9
     linear_solver: str = "auto"  # auto | pardiso | superlu | amg

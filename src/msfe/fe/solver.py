@@ -103,6 +103,13 @@ def newton(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary: RunSu
     return out
 
 
+# early multiplier updates per increment (SolverOptions.augment_at): judged at states not
+# yet converged, the updates of a pair can go on changing by more than its al_tol (the
+# coarse knee's meniscotibial pairs: 97 updates in 12 stance frames at 30x the tolerance
+# against 20 at convergence); after these the updates wait for convergence
+EARLY_UPDATES = 2
+
+
 def _interaction_states(system: System) -> list:
     return [i.get_state() if hasattr(i, "get_state") else None for i in system.interactions]
 
@@ -131,6 +138,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # updates of a converged contact move the residual by less than the tolerance, and the
     # tangent (assembly and rigid reduction) is only built when a Newton step follows
     want_K = True
+    n_early = 0  # early multiplier updates made (SolverOptions.augment_at)
     ev_next = None  # the line search's evaluation at the new x, reused for its residual
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
@@ -172,6 +180,16 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             tol = (max(opt.rtol_late * load, tol[0]), tol[1])
             late = True
         ok = nu_ <= tol[0] and np_ <= tol[1]
+        near = nu_ <= opt.augment_at * tol[0] and np_ <= opt.augment_at * tol[1]
+        if near and not ok and it < max_total and n_early < EARLY_UPDATES and any(
+                [getattr(i, "augment", None) and i.augment(system, x) for i in system.interactions]):
+            # an early multiplier update (SolverOptions.augment_at): as below, but from a
+            # state not yet at the tolerance
+            last_dx = None
+            longest, it_aug = max(longest, it - it_aug), it
+            want_K = False
+            n_early += 1
+            continue
         if ok and last_dx is not None:
             if opt.etol is not None and last_energy > opt.etol * e0:
                 ok = False

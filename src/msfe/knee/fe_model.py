@@ -80,8 +80,11 @@ CONTACT_SMOOTH = 1e-3
 # between iterations and holds the residual at a floor at any time step (paper-sized
 # knee 0.3-2 N, coarse knee ~1 N at t = 0.53 s, where 5e-4 stopped the stance; docs/
 # theory.md part H, section 5; the facet blend C22 removes the floor)
+# augment_at 10: the multiplier updates start once the residual is below 10x the
+# tolerance (1-4 N), not at it: an update moves it to 20-50 N (coarse knee, first 12
+# stance frames: 157 instead of 187 Newton solves; at 30x the meniscotibial updates churn)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
-                             dtol=None, extrapolate=True)
+                             dtol=None, extrapolate=True, augment_at=10.0)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
