@@ -992,8 +992,15 @@ class Contact:
         return np.ascontiguousarray(xs), np.ascontiguousarray(nrm)
 
     def _search(self, xc, pts=None):
+        # the same coordinates are searched up to three times per Newton iteration (the
+        # line search's residual, the tangent, the multiplier update): keep the last
+        c = getattr(self, "_last_search", None)
+        if c is not None and c[0].shape == xc.shape and np.array_equal(c[0], xc):
+            return c[1]
         xs, nrm = self._points(xc) if pts is None else pts
-        return _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
+        out = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
+        self._last_search = (xc.copy(), out)
+        return out
 
     def _plane(self, t):
         return self._p0 + self._pm * factor(self.master.amplitude, t)
@@ -1019,7 +1026,7 @@ class Contact:
             return g, smooth_pressure(self._lam_points() - self.peps * g, self._w)[0]
         xc = self._coords(system, x)
         xs, nrm = self._points(xc)
-        facet, xi, _ = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
+        facet, xi, _ = self._search(xc, (xs, nrm))
         st = _point_states(xs, nrm, xc, self.fm, self._neighbours(), facet, xi,
                            self._lam_points(), self.peps, self._w, self._g_touch,
                            self.radius, self.blend, self.tol_outside)
