@@ -84,8 +84,8 @@ def main():
         summary = solve(model, h5, progress=progress)
     except ConvergenceError as exc:
         summary, status, diagnosis = exc.summary, "stopped", str(exc)[:300]
-    except KeyboardInterrupt:
-        summary, status = None, "time budget"
+    except KeyboardInterrupt as exc:  # the solver attaches what ran (solver.solve)
+        summary, status = getattr(exc, "summary", None), "time budget"
     finally:
         if timer is not None:
             timer.cancel()

@@ -252,3 +252,27 @@ def test_load_force_scale_judges_forces_against_the_load_carried(tmp_path):
     with pytest.raises(ModelError, match="force_scale must be"):
         solve(replace(base, options=replace(base.options, force_scale="first")),
               str(tmp_path / "bad.h5"))
+
+
+def test_an_interrupted_solve_keeps_its_summary(tmp_path):
+    """A KeyboardInterrupt (Ctrl-C, or a caller's time budget raised from the progress
+    callback) ends the solve with the run's summary attached, as a ConvergenceError does,
+    and the increments written before it readable."""
+    mesh = structured_box(1, 1, 2, (1.0, 1.0, 1.0))
+    model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                  prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                              Prescribed("zmin", "uz"),
+                              Prescribed("zmax", "uz", -0.3, ramp(0.0, 1.0))],
+                  steps=[Step("squash", 1.0, 0.125)])
+    seen = []
+
+    def progress(line):
+        seen.append(line)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt) as info:
+        solve(model, str(tmp_path / "r.h5"), progress=progress)
+    s = info.value.summary
+    assert s.increments == 3 and s.iterations >= 3 and len(s.logs) == 3
+    assert len(read_results(tmp_path / "r.h5")["time"]) == 2  # the third was not yet written

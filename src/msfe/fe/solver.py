@@ -436,8 +436,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                     raise ConvergenceError(f"step {step.name!r}: more than {step.max_increments} increments")
             if writer is not None and si + 1 < len(model.steps):
                 writer.set_controller(step=si + 1, dt=model.steps[si + 1].dt)
-    except ConvergenceError as exc:
-        # what ran before the stop (increments, iterations, time split) stays readable
+    except (ConvergenceError, KeyboardInterrupt) as exc:
+        # what ran before the stop or an interrupt (increments, iterations, time split)
+        # stays readable
         summary.seconds = _time.perf_counter() - t_start
         exc.summary = summary
         raise
