@@ -573,3 +573,6 @@ def test_early_multiplier_updates_reach_the_same_state_in_fewer_solves(tmp_path)
     assert p1.max() > 0.25 and np.abs(p2 - p1).max() < 1e-6 * p1.max()
     assert np.abs(x2 - x1).max() < 1e-7
     assert s2.iterations < s1.iterations
+    bad = replace(model, options=replace(model.options, augment_at=0.5))
+    with pytest.raises(ModelError, match="augment_at must be >= 1"):
+        solve(bad, str(tmp_path / "bad.h5"))

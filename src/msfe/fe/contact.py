@@ -809,6 +809,7 @@ class Contact:
         self.blend = float(blend)
         self.n_augment = 0
         self.augment_log: list[tuple[float, float]] = []  # (rel. multiplier change, max penetration)
+        self._last_search = None  # (coordinates, search result) of the last search
 
     @property
     def symmetric(self) -> bool:
@@ -994,7 +995,7 @@ class Contact:
     def _search(self, xc, pts=None):
         # the same coordinates are searched up to three times per Newton iteration (the
         # line search's residual, the tangent, the multiplier update): keep the last
-        c = getattr(self, "_last_search", None)
+        c = self._last_search
         if c is not None and c[0].shape == xc.shape and np.array_equal(c[0], xc):
             return c[1]
         xs, nrm = self._points(xc) if pts is None else pts

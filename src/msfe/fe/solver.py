@@ -180,23 +180,17 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             tol = (max(opt.rtol_late * load, tol[0]), tol[1])
             late = True
         ok = nu_ <= tol[0] and np_ <= tol[1]
-        near = nu_ <= opt.augment_at * tol[0] and np_ <= opt.augment_at * tol[1]
-        if near and not ok and it < max_total and n_early < EARLY_UPDATES and any(
-                [getattr(i, "augment", None) and i.augment(system, x) for i in system.interactions]):
-            # an early multiplier update (SolverOptions.augment_at): as below, but from a
-            # state not yet at the tolerance
-            last_dx = None
-            longest, it_aug = max(longest, it - it_aug), it
-            want_K = False
-            n_early += 1
-            continue
         if ok and last_dx is not None:
             if opt.etol is not None and last_energy > opt.etol * e0:
                 ok = False
             span = float(np.linalg.norm(x - x_start))
             if opt.dtol is not None and span > 0 and np.linalg.norm(last_dx) > opt.dtol * span:
                 ok = False
-        if ok:
+        # an early multiplier update (SolverOptions.augment_at) from a state near the
+        # tolerance, at most EARLY_UPDATES per increment
+        early = not ok and n_early < EARLY_UPDATES and \
+            nu_ <= opt.augment_at * tol[0] and np_ <= opt.augment_at * tol[1]
+        if ok or early:
             # augmented-Lagrangian style updates: iterate again when multipliers changed. On
             # the last allowed iteration no update is made, so the accepted state is the
             # equilibrium of the multipliers the interactions hold.
@@ -206,7 +200,9 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                 last_dx = None
                 longest, it_aug = max(longest, it - it_aug), it
                 want_K = False
+                n_early += early
                 continue
+        if ok:
             # flagged only where the alternative tolerance let it pass
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
@@ -361,6 +357,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     if opt.force_scale not in ("residual", "load"):
         raise ModelError(f"SolverOptions.force_scale must be 'residual' or 'load', "
                          f"got {opt.force_scale!r}")
+    if not (np.isfinite(opt.augment_at) and opt.augment_at >= 1.0):
+        raise ModelError(f"SolverOptions.augment_at must be >= 1 (a multiple of the force "
+                         f"tolerance; 1: multiplier updates only at convergence), got {opt.augment_at!r}")
     lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads)
     writer = ResultsWriter(results, system, resume=resume) if results else None
     summary = RunSummary()
