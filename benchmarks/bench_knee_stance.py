@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from msfe.fe import contact as contact_mod  # noqa: E402
 from msfe.fe.solver import ConvergenceError, solve  # noqa: E402
-from msfe.studies.study import load_study  # noqa: E402
-from msfe.studies.trial import TrialSpec, build_trial_model  # noqa: E402
+from msfe.studies.study import load_study, trial_specs  # noqa: E402
+from msfe.studies.trial import build_trial_model  # noqa: E402
 
 
 def main():
@@ -42,12 +42,12 @@ def main():
                     help="stop the solve after this wall time (a partial measurement)")
     args = ap.parse_args()
     name = "default_knee" if args.fine else "default_knee_coarse"
-    # the bundled study's options (e.g. contact_blend) as `msfe run` applies them
+    # the bundled study's reference trial, with every option as `msfe run` applies them
     study = load_study(ROOT / "fe_models" / name / "study.toml")
-    spec = TrialSpec(subject="", trial="normal", knee=str(ROOT / "fe_models" / name / "knee.toml"),
-                     loads=str(ROOT / "fe_models" / "gait" / "default_loads.h5"),
-                     out=tempfile.mkdtemp(prefix="bench_knee_stance_"),
-                     contact_blend=float(study.options.get("contact_blend", 0.0)))
+    out = Path(tempfile.mkdtemp(prefix="bench_knee_stance_"))
+    spec = next(s for s in trial_specs(study, out, verbose=False)
+                if s.trial == study.subjects[0].reference)
+    Path(spec.out).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     knee, full, loads, model, info = build_trial_model(spec)
     t_build = time.perf_counter() - t0
