@@ -6,7 +6,7 @@ import meshio
 import numpy as np
 import pytest
 
-from msfe.export.abaqus import InpOptions, spring_table, write_inp
+from msfe.export.abaqus import CROSS_PAIRS, InpOptions, dashpot_cross, spring_table, write_inp
 from msfe.export.deck import ExportError, num
 from msfe.export.sidecar import write_sidecar
 from msfe.fe import hex8
@@ -242,6 +242,83 @@ def test_refusals(tmp_path):
     with pytest.raises(ExportError, match="no block"):
         write_inp(Model(mesh, [Block("b", [], "linear_elastic", {"E": 1.0, "nu": 0.3})], **base),
                   tmp_path / "c.inp")
+
+
+def _cross_damping(pos, dirs, c):
+    """Damping matrix (6x6, about the origin) of dashpots c_i along fixed unit directions
+    d_i at points r_i of a rigid body: f = -c (d . v) d with v = u + w x r."""
+    C = np.zeros((6, 6))
+    for r, d, ci in zip(pos, dirs, c, strict=True):
+        g = np.concatenate([d, np.cross(r, d)])  # d . (u + w x r) = d . u + (r x d) . w
+        C += ci * np.outer(g, g)
+    return C
+
+
+def test_dashpot_cross_reproduces_the_rp_damping():
+    """The cross of dashpots written for an RPDamping has the asked translational and
+    rotational damping and no translation-rotation coupling, checked on the 6x6 damping
+    matrix assembled from the dashpots themselves; anisotropic coefficients too, and the
+    cases without a dashpot form are refused or reported."""
+    for c in ((1.0, 1.0, 1.0, 1000.0, 1000.0, 1000.0), (1.0, 2.0, 3.0, 100.0, 250.0, 150.0)):
+        L, cab, got = dashpot_cross(c)
+        assert np.allclose(got, c, rtol=1e-12) and L == pytest.approx(np.sqrt(sum(c[3:]) / sum(c[:3])))
+        assert cab.min() >= 0.0
+        pos, dirs, cc = [], [], []
+        for (a, b), ci in zip(CROSS_PAIRS, cab, strict=True):
+            for sgn in (1.0, -1.0):
+                pos.append(sgn * L * np.eye(3)[a])
+                dirs.append(np.eye(3)[b])
+                cc.append(ci)
+        C = _cross_damping(pos, dirs, cc)
+        assert np.allclose(C, np.diag(c), atol=1e-12 * max(c))
+    assert np.allclose(dashpot_cross((1.0,) * 3 + (1000.0,) * 3)[1], 0.25)
+    # translation along x needs dashpots along x, which also damp rotation about y and z:
+    # with little damping asked there, no exact non-negative cross (the closest is written
+    # and reported, test below)
+    L, cab, got = dashpot_cross((10.0, 0.1, 0.1, 100.0, 0.1, 0.1))
+    assert cab.min() >= 0.0 and not np.allclose(got, (10.0, 0.1, 0.1, 100.0, 0.1, 0.1), rtol=0.1)
+    with pytest.raises(ExportError, match="rotational damping without translational"):
+        dashpot_cross((0.0, 0.0, 0.0, 1.0, 1.0, 1.0))
+
+
+def test_rp_damping_in_the_decks(tmp_path):
+    """RPDamping: DASHPOTA elements to fixed far nodes, the cross nodes in the RP's
+    coupling; CalculiX gets *DYNAMIC steps (not the first) with densities and energy output,
+    Abaqus keeps its procedures and says what it did not check."""
+    from msfe.fe.stabilize import RPDamping
+
+    model = sample_model()
+    model.interactions.append(RPDamping("femur_damping", "femur", (1.0, 1.0, 1.0, 1000.0, 1000.0,
+                                                                    1000.0)))
+    model.steps.append(Step("more", 3.0, 0.5))
+    rep = write_inp(model, tmp_path / "c.inp", InpOptions(flavour="calculix"))
+    P = parse_inp((tmp_path / "c.inp").read_text())
+    dash = [r for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA" for r in b[2]]
+    assert len(dash) == 12
+    ground = {int(r[2]) for r in dash}
+    fixed = {b[2][0][0] for b in blocks(P, "NSET") if b[1]["NSET"] == "DASHPOT_GROUND"}
+    assert fixed and len(ground) == 12
+    cross = {rep.node_ids[f"rp:femur:cross{k}"] for k in range(6)}
+    assert {int(r[1]) for r in dash} == cross
+    tied = [b for b in blocks(P, "NSET") if b[1]["NSET"] == "RP_femur_TIED"][0]
+    assert cross <= {int(v) for r in tied[2] for v in r if v}
+    assert [float(b[2][1][0]) for b in blocks(P, "DASHPOT")] == [0.25]
+    assert [b[0] for b in P if b[0] in ("STATIC", "DYNAMIC")] == ["STATIC", "DYNAMIC", "DYNAMIC"]
+    assert float(blocks(P, "DYNAMIC")[0][1]["ALPHA"]) == -0.3
+    assert len(blocks(P, "DENSITY")) == len(model.blocks)
+    assert blocks(P, "EL FILE")[0][2][0] == ["S", "E", "ENER"]
+    assert any("*DYNAMIC" in a for a in rep.approximations)
+    rep = write_inp(model, tmp_path / "a.inp")
+    P = parse_inp((tmp_path / "a.inp").read_text())
+    assert not blocks(P, "DYNAMIC") and not blocks(P, "DENSITY") and blocks(P, "DASHPOT")
+    assert any("not checked here without Abaqus" in a for a in rep.approximations)
+    # translation only: three dashpots on the RP node itself, no cross
+    model.interactions[-1] = RPDamping("femur_damping", "femur", (2.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    rep = write_inp(model, tmp_path / "t.inp", InpOptions(flavour="calculix"))
+    P = parse_inp((tmp_path / "t.inp").read_text())
+    dash = [r for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA" for r in b[2]]
+    assert [int(r[1]) for r in dash] == [rep.node_ids["rp:femur"]] * 2
+    assert "rp:femur:cross0" not in rep.node_ids
 
 
 WILSON = {"E0": 4.0, "E_eps": 1000.0, "eta": 1000.0, "D": 12.0, "matrix": "wilson2006",

@@ -235,3 +235,77 @@ def test_run_ccx_brings_results_back(tmp_path, capsys):
     assert m.point_data["ccx:DISP"].shape == (model.mesh.n_nodes, 3)
     assert m.point_data["ccx:CPRESS"].max() > 1.0
     assert "ccx: return code 0" in capsys.readouterr().out
+
+
+def damped_block(damp: bool, n: int = 50):
+    """An elastic block (fixed at its base) whose top is tied to an RP loaded by a ramped
+    shear force F_y and torque M_z from t0 on, other RP DOFs held: an unloaded first step
+    (ccx needs a static first step, abaqus._steps), then the ramp over T. damp: RPDamping
+    on the RP."""
+    from msfe.fe.stabilize import RPDamping
+
+    mesh = structured_box(4, 4, 2, (10.0, 10.0, 4.0), origin=(-5.0, -5.0, 0.0))
+    a = ramp(DAMP_T0, DAMP_T0 + DAMP_T)
+    rp = ReferencePoint("rp", (0.0, 0.0, 4.0), tie=["zmax"],
+                        loads=[RPLoad("uy", DAMP_F, a), RPLoad("rz", DAMP_M, a)],
+                        prescribed=[RPPrescribed(d) for d in ("ux", "uz", "rx", "ry")])
+    c = (DAMP_C, DAMP_C, DAMP_C, DAMP_CR, DAMP_CR, DAMP_CR)
+    return Model(mesh, [Block("b", "all", "neo_hookean", {"E": 10.0, "nu": 0.3})],
+                 prescribed=[Prescribed("zmin", d) for d in ("ux", "uy", "uz")],
+                 reference_points=[rp], interactions=[RPDamping("damp", "rp", c)] if damp else [],
+                 steps=[Step("rest", DAMP_T0, DAMP_T0), Step("ramp", DAMP_T0 + DAMP_T, DAMP_T / n)])
+
+
+DAMP_C, DAMP_CR, DAMP_T0, DAMP_T, DAMP_F, DAMP_M = 10.0, 130.0, 0.01, 1.0, 10.0, 20.0
+
+
+def test_rp_damping_as_dashpots_in_a_calculix_dynamic_step(tmp_path):
+    """msfe's RP dashpots (RPDamping, c = 10 N s/mm and 130 N mm s/rad) as exported to
+    CalculiX (DASHPOTA on a cross of coupled nodes, *DYNAMIC): ccx's shear and torsion of
+    the damped block follow the first-order law c q' + k q = F(t), whose stiffnesses k come
+    from ccx's own undamped (static) run of the same deck. The time constants c / k are
+    0.1-0.15 s, so the response lags the static one visibly."""
+    from scipy.integrate import solve_ivp
+
+    from test_export_abaqus import blocks, parse_inp
+
+    mesh = damped_block(False).mesh
+    top = mesh.node_sets["zmax"]
+    X = mesh.nodes[top]
+    runs = {}
+    for tag, damp in (("static", False), ("damped", True)):
+        rep, _, frd, _ = _run(damped_block(damp), tmp_path, tag)
+        disp = [b for b in frd if b.name == "DISP"]
+        t, uy, rz = [], [], []
+        for b in disp:
+            u = dict(zip(b.nodes.tolist(), b.values[:, :3], strict=True))
+            U = np.array([u.get(int(n) + 1, np.zeros(3)) for n in top])
+            t.append(b.time)
+            uy.append(U[:, 1].mean())  # the tied top moves rigidly: u = uy e_y + rz e_z x r
+            rz.append(np.sum(X[:, 0] * U[:, 1] - X[:, 1] * U[:, 0]) / np.sum(X[:, 0]**2 + X[:, 1]**2))
+        runs[tag] = np.array(t), np.array(uy), np.array(rz)
+    P = parse_inp((tmp_path / "damped.inp").read_text())
+    assert len(blocks(P, "DYNAMIC")) == 1 and len(blocks(P, "STATIC")) == 1
+    assert len([b for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA"]) >= 1
+    assert any("DASHPOTA" in a for a in rep.approximations)
+    t, uy_s, rz_s = runs["static"]
+    F = np.clip((t - DAMP_T0) / DAMP_T, 0, 1)
+    k, k_r = DAMP_F / uy_s[-1], DAMP_M / rz_s[-1]
+    late = t > 0.2
+    assert np.allclose(uy_s[late] * k, DAMP_F * F[late], rtol=2e-3)  # linear at these loads
+    assert np.allclose(rz_s[late] * k_r, DAMP_M * F[late], rtol=2e-3)
+    td, uy_d, rz_d = runs["damped"]
+    keep = td >= DAMP_T0
+
+    def first_order(c, kk, load):
+        sol = solve_ivp(lambda tt, q: (load * (tt - DAMP_T0) / DAMP_T - kk * q) / c,
+                        (DAMP_T0, td[-1]),
+                        [0.0], t_eval=td[keep], rtol=1e-10, atol=1e-14)
+        return sol.y[0]
+
+    for got, c, kk, load in ((uy_d, DAMP_C, k, DAMP_F), (rz_d, DAMP_CR, k_r, DAMP_M)):
+        ref = first_order(c, kk, load)
+        err = np.abs(got[keep] - ref).max() / ref.max()
+        print(f"c/k = {c / kk:.3f} s: ccx vs first order, largest difference {err:.2e} of the peak")
+        assert err < 1e-3  # measured 1.3e-4 (shear), 1.6e-4 (torsion)
+        assert got[-1] < 0.95 * load / kk  # the damping visibly delays the response

@@ -100,6 +100,25 @@ def test_export_command_writes_every_format(tmp_path, capsys):
     assert "approximated" in capsys.readouterr().out
 
 
+def test_export_command_writes_the_stabilisation_on_request(tmp_path, capsys):
+    """--damping: the femur's and patella's dashpots (fe_model.DAMPING) in the .inp, the
+    CalculiX steps after the light contact *DYNAMIC; refused for FEBio, which has none."""
+    from test_export_abaqus import blocks, parse_inp
+
+    out = tmp_path / "d.inp"
+    assert main(["export", str(RECIPE), "--format", "abaqus", "--flavour", "calculix",
+                 "--damping", "--out", str(out)]) == 0
+    P = parse_inp(out.read_text())
+    dash = [r for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA" for r in b[2]]
+    assert len(dash) == 24  # 12 per body
+    assert [b[0] for b in P if b[0] in ("STATIC", "DYNAMIC")] == ["STATIC", "DYNAMIC", "DYNAMIC"]
+    side = json.loads(Path(str(out) + ".json").read_text())
+    assert not any("no viscous stabilisation" in a for a in side["approximations"])
+    assert main(["export", str(RECIPE), "--format", "febio", "--damping",
+                 "--out", str(tmp_path / "d.feb")]) == 1
+    assert "no dashpots" in capsys.readouterr().out and not (tmp_path / "d.feb").exists()
+
+
 def test_export_refuses_a_study_whose_first_trial_gives_ms_inputs(tmp_path, capsys):
     """A recipe folder whose study.toml starts with an MS-input trial has no LoadHistory
     file to export with: refused with the fix (--loads), never the bundled loads."""

@@ -11,8 +11,14 @@ steps. A load without amplitude in msfe acts at full size from t = 0; it gets th
 constant amplitude MSFE_STEP so neither code ramps it over the step.
 
 Each model feature has one writer function below (_nodes, _elements, _sets, _surfaces,
-_materials, _reference_points, _springs, _contact, _amplitudes, _boundary, _loads,
-_steps). Interactions of an unknown class raise ExportError: nothing is dropped silently.
+_materials, _reference_points, _springs, _dashpots, _contact, _amplitudes, _boundary,
+_loads, _steps). Interactions of an unknown class raise ExportError: nothing is dropped
+silently.
+
+Viscous stabilisation of a reference point (msfe.fe.stabilize.RPDamping) becomes DASHPOTA
+elements on a cross of six nodes coupled to the RP (dashpot_cross, docs/theory.md part H,
+"Export to external FE codes" section 3). CalculiX ignores dashpots in *STATIC, so its steps
+in which a damped RP moves under load are *DYNAMIC, ALPHA=-0.3 with a small density.
 """
 
 from __future__ import annotations
@@ -44,6 +50,16 @@ FIBRIL_CONSTANTS = ("E0", "E_eps", "eta", "D", "z_superficial", "z_deep", "rho_s
 # *USER MATERIAL constants per matrix form, then mode; wilson2006 ends with a matrix flag 1
 FRPVE_CONSTANTS = ("E_m", "nu_m", *FIBRIL_CONSTANTS)
 WILSON_CONSTANTS = ("G_m", "rho_c", "n_f_surface", "n_f_slope", *FIBRIL_CONSTANTS)
+# the dashpots of a damped RP run from its cross nodes to fixed nodes this far away (mm), so
+# their direction turns by < 1e-3 rad for millimetre motions
+DASHPOT_REACH = 1000.0
+# CalculiX's *DYNAMIC needs mass: water's density (t/mm^3) for every block, see _steps
+CCX_DENSITY = 1e-9
+# Hilber-Hughes-Taylor alpha of those steps: the strongest numerical damping of the high
+# (inertial) modes, so that the dashpot-damped step behaves as msfe's quasi-static one
+CCX_ALPHA = -0.3
+# cross node axis a, dashpot direction b (a != b) of the six dashpot pairs
+CROSS_PAIRS = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 AUX_SDV = ("depth", "normal_x", "normal_y", "normal_z", "split_x", "split_y", "split_z",
            "circ_x", "circ_y", "circ_z")
 
@@ -103,9 +119,16 @@ class _Deck:
         self.fixed_ends: list[int] = []
         self.frpve_blocks: list = []  # (block, n_history): initial SDVs written after sections
         self.ratio_blocks: list = []  # blocks needing an initial void ratio
+        self.crosses: dict = {}  # rp name -> (L, [(node, fixed far node, c)])
+        self.dashpot_ground: list[int] = []  # fixed far ends of the dashpots
 
     def w(self, *lines: str):
         self.out.extend(lines)
+
+    @property
+    def dynamic(self) -> bool:
+        """CalculiX steps with dashpots must be *DYNAMIC (it ignores them in *STATIC)."""
+        return self.ccx and bool(self.crosses)
 
     def new_node(self, key: str, xyz) -> int:
         nid = self.next_node
@@ -138,8 +161,11 @@ def _extra_nodes(d: _Deck):
         for pname, xyz in rp.points.items():
             d.new_node(f"rp:{rp.name}:{pname}", xyz)
     from msfe.fe.springs import Fixed, Springs
+    from msfe.fe.stabilize import RPDamping
 
     for inter in m.interactions:
+        if isinstance(inter, RPDamping):
+            _cross_nodes(d, inter)
         if isinstance(inter, Springs):
             for i, s in enumerate(inter.springs):
                 for end, e in (("a", s.a), ("b", s.b)):
@@ -223,6 +249,8 @@ def _materials(d: _Deck):
                               "frpve, frpve_meniscus")
         if b.permeability is not None and not d.ccx:
             _permeability(d, b)
+        if d.dynamic:
+            d.w("*DENSITY", num(CCX_DENSITY))
         section = f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}"
         if orient is not None:
             name, C = orient
@@ -474,6 +502,8 @@ def _reference_points(d: _Deck):
         d.w(f"*NSET, NSET={label}", str(ref))
         members = [d.m.nodes_of(t, f"reference point {rp.name!r} tie") + 1 for t in rp.tie]
         members += [np.array([d.rep.node_ids[f"rp:{rp.name}:{p}"]]) for p in rp.points]
+        if f"rp:{rp.name}:cross0" in d.rep.node_ids:
+            members.append(np.array([d.rep.node_ids[f"rp:{rp.name}:cross{k}"] for k in range(6)]))
         if not members:
             continue
         ids = np.unique(np.concatenate(members))
@@ -588,6 +618,102 @@ def _springs(d: _Deck, inter):
                      "(constant force beyond it)")
 
 
+def dashpot_cross(c) -> tuple[float, np.ndarray, np.ndarray]:
+    """Dashpots that give a rigid body the damping c = (c_x, c_y, c_z, c_rx, c_ry, c_rz)
+    (N s/mm, N mm s/rad) about its reference point: nodes at +-L e_a, each with dashpots
+    of coefficient c_ab along the two other axes b (CROSS_PAIRS). A pair's dashpots along b
+    damp translation along b by 2 c_ab and rotation about the third axis k by 2 L^2 c_ab, and
+    being symmetric about the RP they add no translation-rotation coupling. The six
+    equations form an even cycle (sum of the translational ones = sum of the rotational
+    ones / L^2), so L^2 = sum(c_r) / sum(c_t); c_ab is the least-norm solution, or the
+    non-negative least-squares one when that has a negative coefficient. Returns
+    (L, c_ab, the damping achieved)."""
+    from scipy.optimize import nnls
+
+    c = np.asarray(c, dtype=float)
+    ct, cr = c[:3].sum(), c[3:].sum()
+    if ct <= 0.0:
+        raise ExportError(f"damping {tuple(c)}: rotational damping without translational damping "
+                          "has no form in dashpot elements; give translational coefficients too")
+    L = float(np.sqrt(cr / ct))
+    A = np.zeros((6, 6))
+    for j, (a, b) in enumerate(CROSS_PAIRS):
+        A[b, j] = 2.0
+        A[3 + (3 - a - b), j] = 2.0 * L * L
+    cab = np.linalg.lstsq(A, c, rcond=None)[0]
+    if cab.min() < -1e-12 * np.abs(cab).max():
+        cab = nnls(A, c)[0]
+    cab = np.clip(cab, 0.0, None)
+    return L, cab, A @ cab
+
+
+def _cross_nodes(d: _Deck, inter):
+    """The cross nodes of a damped RP and the fixed far ends of its dashpots (written with
+    the other extra nodes); the elements follow in _dashpots."""
+    rp = next((r for r in d.m.reference_points if r.name == inter.rp), None)
+    if rp is None:
+        raise ExportError(f"damping {inter.name!r}: no reference point {inter.rp!r}")
+    if rp.name in d.crosses:
+        raise ExportError(f"damping {inter.name!r}: reference point {rp.name!r} is damped twice")
+    c = np.asarray(inter.c, dtype=float)
+    if c.shape != (6,) or np.any(c < 0) or not np.all(np.isfinite(c)):
+        raise ExportError(f"damping {inter.name!r}: c must be 6 non-negative numbers, got {inter.c}")
+    if not c.any():
+        return
+    X0 = np.asarray(rp.position, dtype=float)
+    if c[3:].sum() == 0.0:  # translation only: the dashpots sit on the RP node itself
+        L, got = 0.0, c
+        ends = [(d.rep.node_ids[f"rp:{rp.name}"], X0, b, c[b]) for b in range(3) if c[b] > 0]
+    else:
+        L, cab, got = dashpot_cross(c)
+        cross = []
+        for k in range(6):
+            e = np.zeros(3)
+            e[k // 2] = L if k % 2 == 0 else -L
+            cross.append((d.new_node(f"rp:{rp.name}:cross{k}", X0 + e), X0 + e))
+        ends = [(*cross[2 * a + sgn], b, cv) for (a, b), cv in zip(CROSS_PAIRS, cab, strict=True)
+                if cv > 0 for sgn in (0, 1)]
+    dashpots = []
+    for node, X, b, cv in ends:
+        e = np.zeros(3)
+        e[b] = DASHPOT_REACH
+        g = d.new_node(f"dashpot:{inter.name}:{len(dashpots)}", X + e)
+        d.dashpot_ground.append(g)
+        dashpots.append((node, g, float(cv)))
+    d.crosses[rp.name] = (L, dashpots)
+    if not np.allclose(got, c, rtol=1e-9, atol=1e-12 * np.abs(c).max()):
+        d.rep.approx(f"damping {inter.name!r}: dashpot elements give {np.round(got, 6).tolist()} "
+                     f"for the asked {c.tolist()} (N s/mm, N mm s/rad)")
+
+
+def _dashpots(d: _Deck, inter):
+    """DASHPOTA elements of a damped reference point, one elset per coefficient."""
+    if inter.rp not in d.crosses:
+        return
+    L, dashpots = d.crosses[inter.rp]
+    key = [f"{c:.10g}" for _, _, c in dashpots]  # the least-squares c_ab agree to rounding
+    for j, k in enumerate(sorted(set(key), key=float)):
+        es = d.names("elset", f"DASH_{inter.name}_{j}")
+        d.w(f"*ELEMENT, TYPE=DASHPOTA, ELSET={es}")
+        for (node, g, _), kc in zip(dashpots, key, strict=True):
+            if kc == k:
+                d.w(f"{d.next_elem}, {node}, {g}")
+                d.next_elem += 1
+        d.w(f"*DASHPOT, ELSET={es}", "", num(float(k)))
+    where = ("on the RP node" if L == 0.0 else
+             f"on six nodes at +-{L:.4g} mm from the RP along x, y, z, coupled to it")
+    d.rep.approx(
+        f"damping {inter.name!r} (msfe's backward-Euler dashpot on the RP DOFs, theory C21) "
+        f"written as {len(dashpots)} DASHPOTA elements {where}, each to a fixed node "
+        f"{DASHPOT_REACH:g} mm away: exact damping in the reference configuration; as the body "
+        "turns, its rotational coefficients change with the cosine squared of the angle (the "
+        "dashpots' directions stay fixed in space), and prescribed DOFs (the flexion) are "
+        "damped too, the prescription taking that force"
+        + ("; CalculiX ignores dashpots in *STATIC: the steps where they act are *DYNAMIC"
+           if d.ccx else "; Abaqus integrates dashpots in time-domain procedures: check that "
+           "the chosen procedure does (not checked here without Abaqus)"))
+
+
 def _slave_penalty(d: _Deck, c) -> float:
     """Contact slope K (MPa/mm): option, the Contact's absolute value, or factor x M / h."""
     if d.opt.contact_penalty is not None:
@@ -646,16 +772,19 @@ def _contact(d: _Deck, c):
 def _interactions(d: _Deck):
     from msfe.fe.contact import Contact
     from msfe.fe.springs import Springs
+    from msfe.fe.stabilize import RPDamping
 
     for inter in d.m.interactions:
         if isinstance(inter, Springs):
             _springs(d, inter)
         elif isinstance(inter, Contact):
             _contact(d, inter)
+        elif isinstance(inter, RPDamping):
+            _dashpots(d, inter)
         else:
             raise ExportError(f"interaction {getattr(inter, 'name', inter)!r} of type "
                               f"{type(inter).__name__} has no Abaqus/CalculiX writer; "
-                              "msfe.export.abaqus knows Springs and Contact")
+                              "msfe.export.abaqus knows Springs, Contact and RPDamping")
 
 
 def _amplitudes(d: _Deck):
@@ -748,7 +877,8 @@ def _output(d: _Deck):
     if d.fixed_ends and "SPRING_FIXED_ENDS" not in d.print_sets:
         d.print_sets.append("SPRING_FIXED_ENDS")
     if d.ccx:
-        d.w("*NODE FILE", "U, RF", "*EL FILE", "S, E")
+        # ccx: a nonlinear calculation with a *DYNAMIC step needs energy output from step 1 on
+        d.w("*NODE FILE", "U, RF", "*EL FILE", "S, E, ENER" if d.dynamic else "S, E")
         if any(type(i).__name__ == "Contact" for i in d.m.interactions):
             d.w("*CONTACT FILE", "CDIS, CSTR")
         for s in d.print_sets:
@@ -791,6 +921,11 @@ def _steps(d: _Deck, nlgeom: bool):
         if d.poro:
             utol = f", UTOL={num(d.opt.utol)}" if d.opt.utol else ""
             d.w(f"*SOILS, CONSOLIDATION, END=PERIOD{utol}",
+                f"{num(dt)}, {num(period)}, {num(dmin)}, {num(dmax)}")
+        elif d.dynamic and k > 0:
+            # the dashpots act only here. The first step stays *STATIC: as a first step,
+            # ccx 2.20's *DYNAMIC left every node at rest under its loads
+            d.w(f"*DYNAMIC, ALPHA={num(CCX_ALPHA)}",
                 f"{num(dt)}, {num(period)}, {num(dmin)}, {num(dmax)}")
         else:
             d.w("*STATIC", f"{num(dt)}, {num(period)}, {num(dmin)}, {num(dmax)}")
@@ -861,6 +996,15 @@ def write_inp(model: Model, path, options: InpOptions | None = None) -> ExportRe
     _interactions(d)
     if d.fixed_ends:
         d.w("*NSET, NSET=SPRING_FIXED_ENDS", id_lines(d.fixed_ends))
+    if d.dashpot_ground:
+        d.w("*NSET, NSET=DASHPOT_GROUND", id_lines(d.dashpot_ground))
+        d.bc_lines += ["*BOUNDARY", "DASHPOT_GROUND, 1, 3"]
+        d.print_sets.append("DASHPOT_GROUND")
+    if d.dynamic:
+        d.rep.approx(f"CalculiX *DYNAMIC steps need mass: every block has density {CCX_DENSITY:g} "
+                     f"t/mm^3 (water), the reference points none; HHT alpha = {CCX_ALPHA:g} "
+                     "damps the inertial modes; the first step stays *STATIC (undamped): as a "
+                     "first step, ccx 2.20's *DYNAMIC left the model at rest under its loads")
     nlgeom = _nlgeom(d)
     if nlgeom and any(b.material == "linear_elastic" for b in model.blocks):
         d.rep.approx("linear_elastic under NLGEOM: Abaqus/CalculiX use a finite-rotation "

@@ -21,6 +21,10 @@ def register(sub):
                                        "tibial_cartilage, patellar_cartilage, menisci tables "
                                        "(default: the stated elastic assumption, "
                                        "docs/theory.md part H)")
+    p.add_argument("--damping", action="store_true",
+                   help="write the viscous stabilisation of the femur and patella that msfe's "
+                        "own solve uses (knee.fe_model.DAMPING) as dashpot elements (.inp "
+                        "only); CalculiX then runs the steps after the first as *DYNAMIC")
     p.add_argument("--out", required=True, help="output file (.inp, .feb, .vtu)")
     p.add_argument("--run-ccx", action="store_true",
                    help="run CalculiX on the written deck and report reactions and contact")
@@ -78,7 +82,13 @@ def run(args) -> int:
             from msfe.knee.fe_model import materials_from_library
 
             mats = materials_from_library(args.materials)
-        model, info = knee_model(knee, loads, materials=mats)
+        if args.damping and args.format != "abaqus":
+            raise ExportError(f"--damping: the {args.format} writer has no dashpots; the "
+                              "stabilisation is written for --format abaqus (either flavour)")
+        from msfe.knee.fe_model import DAMPING
+
+        model, info = knee_model(knee, loads, materials=mats,
+                                 damping=DAMPING if args.damping else None)
         out = Path(args.out)
         if args.format == "abaqus":
             from msfe.export.abaqus import InpOptions, write_inp

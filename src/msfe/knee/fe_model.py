@@ -383,7 +383,8 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
                      "msfe's own solve of the knee adds dashpots (fe_model.DAMPING; they carry "
                      "up to ~20 % of the internal-external moment in early stance, "
                      "docs/theory.md part H section 5); a static solver without them may stop "
-                     "early in the stance (CalculiX on the coarse knee: t = 0.29 s)")
+                     "early in the stance (CalculiX on the coarse knee: t = 0.29 s); "
+                     "`msfe export --damping` writes them as dashpot elements")
     if damping is not None:
         from msfe.fe.stabilize import RPDamping
 
