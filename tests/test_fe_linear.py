@@ -50,3 +50,21 @@ def test_scatter_into_a_larger_pattern():
                               A.toarray())
         out = np.zeros(A.nnz)
         assert not f(U.indptr, U.indices, U.data, A.indptr, A.indices, out)  # U has more
+
+
+def test_weighted_matching_only_for_saddle_point_systems():
+    """Pardiso's weighted matching (iparm 13) is on for a system with a zero (pressure)
+    diagonal block and off for a solid-only one; both solve to round-off."""
+    rng = np.random.default_rng(1)
+    n, m = 3000, 600
+    A = _matrix(n, (rng.integers(0, n, 200), rng.integers(0, n, 200)), rng, True)
+    B = sp.random(m, n, density=3.0 / n, random_state=2, format="csr") + sp.eye(m, n)
+    KKT = sp.bmat([[A, B.T], [B, None]], format="csr")  # u-p-like: zero p-p block
+    for K, saddle in ((KKT, True), (A, False)):
+        lin = LinearSolver("pardiso", threads=1, saddle_point=saddle)
+        b = rng.standard_normal(K.shape[0])
+        x = lin.solve(K, b)
+        assert np.linalg.norm(K @ x - b) < 1e-10 * np.linalg.norm(b)
+        assert lin._pardiso.s.get_iparm(13) == (1 if saddle else 0)
+        assert lin._pardiso.s.get_iparm(2) == 3  # parallel nested dissection
+        lin.release()

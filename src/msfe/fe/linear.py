@@ -78,7 +78,7 @@ except ImportError:  # numba is a core dependency; the plain loop keeps this imp
 
 
 class _Pardiso:
-    def __init__(self, symmetric: bool, threads: int):
+    def __init__(self, symmetric: bool, threads: int, matching: bool = True):
         from pypardiso import PyPardisoSolver
 
         self.s = PyPardisoSolver(mtype=-2 if symmetric else 11)
@@ -88,10 +88,16 @@ class _Pardiso:
         except AttributeError:
             pass
         self.s.set_iparm(1, 1)  # use the iparm values below, not defaults
-        self.s.set_iparm(2, 2)  # nested dissection (METIS) ordering
+        # nested dissection (METIS), its OpenMP version: on the coarse knee's tangents the
+        # analysis took 0.081 instead of 0.089 s, the factorisation 0.036 instead of 0.038 s
+        self.s.set_iparm(2, 3)
         self.s.set_iparm(10, 13)  # pivot perturbation 1e-13
         self.s.set_iparm(11, 1)  # scaling
-        self.s.set_iparm(13, 1)  # weighted matching (helps saddle-point u-p systems)
+        # weighted matching: needed for the zero pressure block of u-p (saddle-point)
+        # systems; a solid-only tangent has a full diagonal, and without it the coarse
+        # knee's analysis took 0.043 instead of 0.081 s (factorisation 0.031 s), residuals
+        # 4e-12 instead of 3e-12 (benchmarks/bench_pardiso_options.py)
+        self.s.set_iparm(13, 1 if matching else 0)
         self._U = None  # the pattern analysed: the union of every matrix's so far
         self.analyses = 0
 
@@ -142,9 +148,13 @@ class _Pardiso:
 
 
 class LinearSolver:
-    def __init__(self, kind: str = "auto", symmetric: bool = False, threads: int | None = None):
+    def __init__(self, kind: str = "auto", symmetric: bool = False, threads: int | None = None,
+                 saddle_point: bool = True):
+        """saddle_point: the system has a zero (pressure) diagonal block, so Pardiso needs
+        its weighted matching; False for solid-only systems."""
         self.threads = cap_threads(threads)
         self.symmetric = symmetric
+        self.saddle_point = saddle_point
         if kind not in ("auto", "pardiso", "superlu", "amg"):
             raise LinearSolverError(f"unknown linear solver {kind!r}: use auto, pardiso, superlu or amg")
         if kind == "pardiso" and not pardiso_available():
@@ -161,7 +171,7 @@ class LinearSolver:
         kind = self._choose(K.shape[0])
         if kind == "pardiso":
             if self._pardiso is None:
-                self._pardiso = _Pardiso(self.symmetric, self.threads)
+                self._pardiso = _Pardiso(self.symmetric, self.threads, self.saddle_point)
             x = self._pardiso.solve(K, b)
         elif kind == "superlu":
             x = spla.splu(K.tocsc(), permc_spec="COLAMD").solve(b)

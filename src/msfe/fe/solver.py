@@ -360,7 +360,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     if not (np.isfinite(opt.augment_at) and opt.augment_at >= 1.0):
         raise ModelError(f"SolverOptions.augment_at must be >= 1 (a multiple of the force "
                          f"tolerance; 1: multiplier updates only at convergence), got {opt.augment_at!r}")
-    lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads)
+    lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads,
+                       saddle_point=bool(system.is_p.any()))
     writer = ResultsWriter(results, system, resume=resume) if results else None
     summary = RunSummary()
     x, hist = system.initial_state()
