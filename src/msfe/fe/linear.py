@@ -82,6 +82,11 @@ class _Pardiso:
         from pypardiso import PyPardisoSolver
 
         self.s = PyPardisoSolver(mtype=-2 if symmetric else 11)
+        # pypardiso looks for mkl_rt by a recursive glob of sys.prefix at every solver it
+        # makes (~1 s here, per solve() call); its environment variable skips the search
+        name = getattr(self.s.libmkl, "_name", None)
+        if name and os.path.exists(name):
+            os.environ.setdefault("PYPARDISO_MKL_RT", name)
         self.symmetric = symmetric
         try:
             self.s.libmkl.MKL_Set_Num_Threads(ctypes.c_int(threads))
