@@ -40,7 +40,7 @@ from msfe.export.deck import (
     p_wave_modulus,
     point_load_node,
 )
-from msfe.fe.model import Amplitude, Model
+from msfe.fe.model import Amplitude, Model, ModelError
 
 U_DOF = {"ux": 1, "uy": 2, "uz": 3, "p": 8}
 RP_DOF = {"ux": 1, "uy": 2, "uz": 3, "rx": 4, "ry": 5, "rz": 6}
@@ -655,9 +655,10 @@ def _cross_nodes(d: _Deck, inter):
         raise ExportError(f"damping {inter.name!r}: no reference point {inter.rp!r}")
     if rp.name in d.crosses:
         raise ExportError(f"damping {inter.name!r}: reference point {rp.name!r} is damped twice")
-    c = np.asarray(inter.c, dtype=float)
-    if c.shape != (6,) or np.any(c < 0) or not np.all(np.isfinite(c)):
-        raise ExportError(f"damping {inter.name!r}: c must be 6 non-negative numbers, got {inter.c}")
+    try:
+        c = inter.coefficients()
+    except ModelError as exc:
+        raise ExportError(str(exc)) from exc
     if not c.any():
         return
     X0 = np.asarray(rp.position, dtype=float)

@@ -93,15 +93,16 @@ class _Pardiso:
         except AttributeError:
             pass
         self.s.set_iparm(1, 1)  # use the iparm values below, not defaults
-        # nested dissection (METIS), its OpenMP version: on the coarse knee's tangents the
-        # analysis took 0.081 instead of 0.089 s, the factorisation 0.036 instead of 0.038 s
+        # nested dissection (METIS), its OpenMP version: on the knee's tangents the analysis
+        # takes 0.88x (coarse) and 0.86x (paper-sized) the serial one's time
         self.s.set_iparm(2, 3)
         self.s.set_iparm(10, 13)  # pivot perturbation 1e-13
         self.s.set_iparm(11, 1)  # scaling
         # weighted matching: needed for the zero pressure block of u-p (saddle-point)
-        # systems; a solid-only tangent has a full diagonal, and without it the coarse
-        # knee's analysis took 0.043 instead of 0.081 s (factorisation 0.031 s), residuals
-        # 4e-12 instead of 3e-12 (benchmarks/bench_pardiso_options.py)
+        # systems; a solid-only tangent has a full diagonal, and without matching (and with
+        # the OpenMP ordering) the knee's analysis takes 0.52x the time (coarse 0.089 ->
+        # 0.046 s, paper-sized 1.15 -> 0.61 s), factorisation alike, residuals 2e-11 and
+        # 1.5e-10 (benchmarks/bench_pardiso_options.py)
         self.s.set_iparm(13, 1 if matching else 0)
         self._U = None  # the pattern analysed: the union of every matrix's so far
         self.analyses = 0

@@ -39,15 +39,19 @@ class RPDamping:
         if system.rigid is None:
             raise ModelError(f"{what}: the model has no reference points")
         self._r = system.rigid.rp(self.rp)
-        c = np.asarray(self.c, dtype=float).ravel()
-        if c.shape != (6,) or not np.all(np.isfinite(c)) or np.any(c < 0):
-            raise ModelError(f"{what}: c must be 6 non-negative coefficients for {list(RP_DOFS)} "
-                             f"(N s/mm, N mm s/rad), got {self.c}")
-        self._c = c
+        self._c = self.coefficients()
         self._dofs = self._r.dof0 + np.arange(6)
         self._xn = np.zeros(6)
         self._tn = 0.0
         self._force = np.zeros(6)
+
+    def coefficients(self) -> np.ndarray:
+        """c as 6 checked floats (ModelError naming the damping otherwise)."""
+        c = np.asarray(self.c, dtype=float).ravel()
+        if c.shape != (6,) or not np.all(np.isfinite(c)) or np.any(c < 0):
+            raise ModelError(f"damping {self.name!r}: c must be 6 non-negative coefficients for "
+                             f"{list(RP_DOFS)} (N s/mm, N mm s/rad), got {self.c}")
+        return c
 
     def _rate(self, x, t):
         dt = t - self._tn
