@@ -576,3 +576,53 @@ def test_early_multiplier_updates_reach_the_same_state_in_fewer_solves(tmp_path)
     bad = replace(model, options=replace(model.options, augment_at=0.5))
     with pytest.raises(ModelError, match="augment_at must be >= 1"):
         solve(bad, str(tmp_path / "bad.h5"))
+
+
+def test_modified_newton_step_after_a_multiplier_update(tmp_path, monkeypatch):
+    """SolverOptions.reuse_after_update: the first step after a multiplier update reuses
+    the last factorisation (the multipliers barely change the tangent). The block on the
+    rigid flat ends at the same converged state with fewer factorisations."""
+    from dataclasses import replace
+
+    from msfe.fe import linear
+    from msfe.fe.results import read_results
+    from msfe.fe.solver import solve
+
+    calls = {"solve": 0, "resolve": 0}
+    orig_solve, orig_resolve = linear.LinearSolver.solve, linear.LinearSolver.resolve
+
+    def spy_solve(self, K, b):
+        calls["solve"] += 1
+        return orig_solve(self, K, b)
+
+    def spy_resolve(self, b):
+        calls["resolve"] += 1
+        return orig_resolve(self, b)
+
+    monkeypatch.setattr(linear.LinearSolver, "solve", spy_solve)
+    monkeypatch.setattr(linear.LinearSolver, "resolve", spy_resolve)
+    mesh = structured_box(2, 2, 2, size=(1.0, 1.0, 0.5))
+    runs = {}
+    for reuse in (False, True):
+        c = C.Contact("flat", slave="zmin", master=C.RigidPlane((0, 0, 0), (0, 0, 1)),
+                      augmented=True, al_tol=1e-7, penalty=1.0)
+        model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                      prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy")],
+                      pressures=[Pressure("zmax", 0.3, follower=False)],
+                      steps=[Step("s", 1.0, 0.5)],
+                      options=SolverOptions(rtol=1e-11, etol=None, dtol=None, max_iter=30,
+                                            linear_solver="pardiso"),
+                      interactions=[c])
+        model = replace(model, options=replace(model.options, reuse_after_update=reuse))
+        calls.update(solve=0, resolve=0)
+        s = solve(model, str(tmp_path / f"r{reuse}.h5"))
+        runs[reuse] = (s, read_results(tmp_path / f"r{reuse}.h5")["u"][-1].ravel(), dict(calls))
+        assert s.cutbacks == 0
+        for lg in s.logs:
+            assert lg.residuals[-1][0] <= lg.tol[0]
+        assert c.augment_log[-1][0] <= 1e-7
+    (_, x0, n0), (s1, x1, n1) = runs[False], runs[True]
+    assert np.abs(x1 - x0).max() < 1e-7
+    assert n0["resolve"] == 0 and n1["resolve"] > 0
+    assert n1["solve"] < n0["solve"]  # fewer factorisations
+    assert s1.iterations == n1["solve"] + n1["resolve"]  # each reuse counts as an iteration

@@ -105,6 +105,7 @@ class _Pardiso:
         # 1.5e-10 (benchmarks/bench_pardiso_options.py)
         self.s.set_iparm(13, 1 if matching else 0)
         self._U = None  # the pattern analysed: the union of every matrix's so far
+        self._M = None  # the last matrix factorised (for resolve)
         self.analyses = 0
 
     def _analyse(self, M: sp.csr_matrix):
@@ -133,6 +134,7 @@ class _Pardiso:
             data = np.zeros(U.nnz)
             _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
         M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
+        self._M = M
         if fresh:
             self._analyse(M)
         rhs = np.ascontiguousarray(b, dtype=np.float64)
@@ -145,6 +147,11 @@ class _Pardiso:
                 self.s.set_phase(23)
                 x = self.s._call_pardiso(M, rhs)
         return x
+
+    def resolve(self, b: np.ndarray) -> np.ndarray:
+        """Solve with the last factorisation (phase 33): a modified-Newton step."""
+        self.s.set_phase(33)
+        return self.s._call_pardiso(self._M, np.ascontiguousarray(b, dtype=np.float64))
 
     def release(self):
         try:
@@ -189,6 +196,14 @@ class LinearSolver:
                 "(unconstrained rigid-body motion or a block with no pressure boundary?)"
             )
         return x
+
+    def resolve(self, b: np.ndarray) -> np.ndarray | None:
+        """x for the last factorised matrix and a new right-hand side (Pardiso only; None
+        when there is no factorisation to reuse)."""
+        if self._pardiso is None or getattr(self._pardiso, "_M", None) is None:
+            return None
+        x = self._pardiso.resolve(b)
+        return x if np.all(np.isfinite(x)) else None
 
     def _amg(self, K, b):
         import pyamg

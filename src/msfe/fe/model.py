@@ -222,6 +222,9 @@ class SolverOptions:
     # converging tightly before it costs iterations that the update undoes; the increment
     # is accepted only at the tolerance with multipliers that need no further update
     augment_at: float = 1.0
+    # after a multiplier update that leaves the residual above the tolerance, take one
+    # modified-Newton step with the last factorisation instead of a new tangent
+    reuse_after_update: bool = False
     line_search: bool = True
     ls_tol: float = 0.9
     linear_solver: str = "auto"  # auto | pardiso | superlu | amg

@@ -139,6 +139,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # tangent (assembly and rigid reduction) is only built when a Newton step follows
     want_K = True
     n_early = 0  # early multiplier updates made (SolverOptions.augment_at)
+    updated = False  # the multipliers changed since the last Newton step
     ev_next = None  # the line search's evaluation at the new x, reused for its residual
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
@@ -201,6 +202,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                 longest, it_aug = max(longest, it - it_aug), it
                 want_K = False
                 n_early += early
+                updated = True
                 continue
         if ok:
             # flagged only where the alternative tolerance let it pass
@@ -209,18 +211,28 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                                                          late=late and nu_ > tol_main[0])
         if it - it_aug == opt.max_iter or it == max_total:
             break
-        if K is None:  # a multiplier update moved the residual past the tolerance
+        dx = None
+        if updated and opt.reuse_after_update:
+            # a multiplier update moved the residual past the tolerance: first a modified-
+            # Newton step with the last factorisation (the multipliers barely change the
+            # tangent), then full Newton again
             t0 = _time.perf_counter()
-            ev = system.evaluate(x, xn, hist, dt, t, want_K=True)
-            summary.time_assembly += _time.perf_counter() - t0
-            R, K, react_full = system.linearize(ev, x, t)
-        want_K = True
-        t0 = _time.perf_counter()
-        try:
-            dx = lin.solve(K, -R)
-        except (LinearSolverError, RuntimeError) as exc:
-            return False, x, ev, None, IncrementLog(step, t, dt, res, False, f"linear solve: {exc}")
-        summary.time_solve += _time.perf_counter() - t0
+            dx = lin.resolve(-R)
+            summary.time_solve += _time.perf_counter() - t0
+        if dx is None:
+            if K is None:  # a multiplier update moved the residual past the tolerance
+                t0 = _time.perf_counter()
+                ev = system.evaluate(x, xn, hist, dt, t, want_K=True)
+                summary.time_assembly += _time.perf_counter() - t0
+                R, K, react_full = system.linearize(ev, x, t)
+            t0 = _time.perf_counter()
+            try:
+                dx = lin.solve(K, -R)
+            except (LinearSolverError, RuntimeError) as exc:
+                return False, x, ev, None, IncrementLog(step, t, dt, res, False,
+                                                        f"linear solve: {exc}")
+            summary.time_solve += _time.perf_counter() - t0
+        want_K, updated = True, False
         summary.iterations += 1
         energy = abs(float(dx @ R))
         e0 = energy if e0 is None else e0

@@ -83,8 +83,13 @@ CONTACT_SMOOTH = 1e-3
 # augment_at 10: the multiplier updates start once the residual is below 10x the
 # tolerance (1-4 N), not at it: an update moves it to 20-50 N (coarse knee, first 12
 # stance frames: 157 instead of 187 Newton solves; at 30x the meniscotibial updates churn)
+# reuse_after_update: the paper-sized knee's first 10 increments took 428 instead of 562 s
+# (139 / 143 solves, 395 / 473 evaluations, peak pressures within 0.2 %), since one of its
+# factorisations costs ~6 residual evaluations; the coarse knee's 12 stance frames are
+# ~3 % slower with it (185 / 157 solves, of which ~58 reuse a factorisation)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
-                             dtol=None, extrapolate=True, augment_at=10.0)
+                             dtol=None, extrapolate=True, augment_at=10.0,
+                             reuse_after_update=True)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
