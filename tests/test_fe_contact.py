@@ -537,6 +537,22 @@ def test_blend_outside_its_range_is_refused():
             System(_two_blocks([c]))
 
 
+def block_on_rigid_flat(**options):
+    """A neo-Hookean block pressed onto a rigid flat by a dead pressure, augmented-Lagrangian
+    contact to al_tol 1e-7 (finite strain, so each Newton solve takes several iterations);
+    options: SolverOptions fields beyond the tight tolerances. Returns (model, contact)."""
+    mesh = structured_box(2, 2, 2, size=(1.0, 1.0, 0.5))
+    c = C.Contact("flat", slave="zmin", master=C.RigidPlane((0, 0, 0), (0, 0, 1)),
+                  augmented=True, al_tol=1e-7, penalty=1.0)
+    model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                  prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy")],
+                  pressures=[Pressure("zmax", 0.3, follower=False)],
+                  steps=[Step("s", 1.0, 0.5)],
+                  options=SolverOptions(rtol=1e-11, etol=None, dtol=None, max_iter=30, **options),
+                  interactions=[c])
+    return model, c
+
+
 def test_early_multiplier_updates_reach_the_same_state_in_fewer_solves(tmp_path):
     """SolverOptions.augment_at: the augmented-Lagrangian updates start once the residual
     is below augment_at x the tolerance instead of at it. A neo-Hookean block pressed onto
@@ -548,18 +564,9 @@ def test_early_multiplier_updates_reach_the_same_state_in_fewer_solves(tmp_path)
     from msfe.fe.results import read_results
     from msfe.fe.solver import solve
 
-    mesh = structured_box(2, 2, 2, size=(1.0, 1.0, 0.5))
     runs = {}
     for at in (1.0, 1e4):
-        c = C.Contact("flat", slave="zmin", master=C.RigidPlane((0, 0, 0), (0, 0, 1)),
-                      augmented=True, al_tol=1e-7, penalty=1.0)
-        model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-                      prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy")],
-                      pressures=[Pressure("zmax", 0.3, follower=False)],
-                      steps=[Step("s", 1.0, 0.5)],
-                      options=SolverOptions(rtol=1e-11, etol=None, dtol=None, max_iter=30),
-                      interactions=[c])
-        model = replace(model, options=replace(model.options, augment_at=at))
+        model, c = block_on_rigid_flat(augment_at=at)
         system = System(model)
         s = solve(model, str(tmp_path / f"r{at}.h5"), system=system)
         x = read_results(tmp_path / f"r{at}.h5")["u"][-1].ravel()
@@ -582,8 +589,6 @@ def test_modified_newton_step_after_a_multiplier_update(tmp_path, monkeypatch):
     """SolverOptions.reuse_after_update: the first step after a multiplier update reuses
     the last factorisation (the multipliers barely change the tangent). The block on the
     rigid flat ends at the same converged state with fewer factorisations."""
-    from dataclasses import replace
-
     from msfe.fe import linear
     from msfe.fe.results import read_results
     from msfe.fe.solver import solve
@@ -601,19 +606,9 @@ def test_modified_newton_step_after_a_multiplier_update(tmp_path, monkeypatch):
 
     monkeypatch.setattr(linear.LinearSolver, "solve", spy_solve)
     monkeypatch.setattr(linear.LinearSolver, "resolve", spy_resolve)
-    mesh = structured_box(2, 2, 2, size=(1.0, 1.0, 0.5))
     runs = {}
     for reuse in (False, True):
-        c = C.Contact("flat", slave="zmin", master=C.RigidPlane((0, 0, 0), (0, 0, 1)),
-                      augmented=True, al_tol=1e-7, penalty=1.0)
-        model = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-                      prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy")],
-                      pressures=[Pressure("zmax", 0.3, follower=False)],
-                      steps=[Step("s", 1.0, 0.5)],
-                      options=SolverOptions(rtol=1e-11, etol=None, dtol=None, max_iter=30,
-                                            linear_solver="pardiso"),
-                      interactions=[c])
-        model = replace(model, options=replace(model.options, reuse_after_update=reuse))
+        model, c = block_on_rigid_flat(linear_solver="pardiso", reuse_after_update=reuse)
         calls.update(solve=0, resolve=0)
         s = solve(model, str(tmp_path / f"r{reuse}.h5"))
         runs[reuse] = (s, read_results(tmp_path / f"r{reuse}.h5")["u"][-1].ravel(), dict(calls))
