@@ -200,7 +200,7 @@ class LinearSolver:
     def resolve(self, b: np.ndarray) -> np.ndarray | None:
         """x for the last factorised matrix and a new right-hand side (Pardiso only; None
         when there is no factorisation to reuse)."""
-        if self._pardiso is None or getattr(self._pardiso, "_M", None) is None:
+        if self._pardiso is None or self._pardiso._M is None:
             return None
         x = self._pardiso.resolve(b)
         return x if np.all(np.isfinite(x)) else None

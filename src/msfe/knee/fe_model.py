@@ -86,7 +86,7 @@ CONTACT_SMOOTH = 1e-3
 # reuse_after_update: the paper-sized knee's first 10 increments took 428 instead of 562 s
 # (139 / 143 solves, 395 / 473 evaluations, peak pressures within 0.2 %), since one of its
 # factorisations costs ~6 residual evaluations; the coarse knee's 12 stance frames are
-# ~3 % slower with it (185 / 157 solves, of which ~58 reuse a factorisation)
+# ~3 % slower with it (185 / 157 solves, the modified-Newton steps counted)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True, augment_at=10.0,
                              reuse_after_update=True)
