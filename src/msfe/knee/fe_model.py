@@ -48,7 +48,8 @@ T_CONTACT = 0.1  # s, duration of each of the two preparatory steps
 LIGHT_FORCE = 20.0  # N, compressive axial force of the light-contact step
 # C1 switch of the tension-only ligaments (strain band, springs.py): the patellar tendon
 # starts at its rest length (no prestrain), where the exact switch makes the patella's
-# stiffness along the trochlear groove jump between 0 and k every Newton iteration
+# stiffness along the trochlear groove jump between 0 and k every Newton iteration (in
+# msfe's solve and in CalculiX's alike: the exported tables sample the switch at 9 points)
 LIGAMENT_SMOOTH = 0.01
 # viscous stabilisation of the load-controlled femur and patella DOFs (msfe.fe.stabilize,
 # theory C21) when knee_model sets up msfe's own solve: N s/mm for translations, N mm s/rad
@@ -265,9 +266,10 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
     set-up for msfe's solver (docs/theory.md C19): counter-loads on both reference points
     cancel the ligament prestrain load at t = 0 and fade out over the first step, the
     femur closes the start gap displacement-controlled over its first half (uy, then
-    released), the patella is held over the first step, the tension-only ligaments switch C1
-    (LIGAMENT_SMOOTH), the contact penalty factor KNEE_PENALTY and multiplier tolerance
-    KNEE_AL_TOL. False: the loads as given (what the exporters write). damping: six
+    released), the patella is held over the first step, the contact penalty factor
+    KNEE_PENALTY and multiplier tolerance KNEE_AL_TOL. False: the loads as given (what the
+    exporters write). The tension-only ligaments switch C1 (LIGAMENT_SMOOTH) either way, so
+    an exported deck's spring tables follow the law msfe solves. damping: six
     dashpot coefficients for the femur's and the patella's load-controlled DOFs (e.g.
     DAMPING; None: none). patella_load: "insertion" applies F_patella at the knee's
     quadriceps insertion on the patella (recipe patella.quadriceps_insertion), a dead force
@@ -375,7 +377,7 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
              for b, p in ends.items()]
         springs.append(Spring(e[0], e[1], k=float(v["stiffness"]),
                               prestrain=float(v.get("prestrain", 0.0)), tension_only=True,
-                              smooth=LIGAMENT_SMOOTH if ramp_prestrain else 0.0, name=name))
+                              smooth=LIGAMENT_SMOOTH, name=name))
     for hname, h in knee.meniscal_horns.items():
         ids = mesh.node_sets[h["node_set"]]
         for nid in ids:
