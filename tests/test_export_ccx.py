@@ -309,3 +309,38 @@ def test_rp_damping_as_dashpots_in_a_calculix_dynamic_step(tmp_path):
         print(f"c/k = {c / kk:.3f} s: ccx vs first order, largest difference {err:.2e} of the peak")
         assert err < 1e-3  # measured 1.3e-4 (shear), 1.6e-4 (torsion)
         assert got[-1] < 0.95 * load / kk  # the damping visibly delays the response
+
+
+def test_rp_damping_as_static_springs_in_calculix(tmp_path):
+    """The same damped block with the stabilisation written as springs (damping_as
+    "springs": SPRINGA of c / tau on the dashpots' cross, every step *STATIC): at the end of
+    the ramp ccx's block carries the load with its own stiffness plus c / tau in shear and
+    c_r / tau in torsion, its own stiffness taken from ccx's undamped run; the springs'
+    grounded ends take the difference."""
+    from test_export_abaqus import blocks, parse_inp
+
+    tau = 0.1
+    mesh = damped_block(False).mesh
+    top = mesh.node_sets["zmax"]
+    X = mesh.nodes[top]
+    end = {}
+    for tag, damp in (("plain", False), ("springs", True)):
+        rep, _, frd, dat = _run(damped_block(damp, n=4), tmp_path, tag, damping_as="springs",
+                                stabilise_tau=tau)
+        b = [b for b in frd if b.name == "DISP"][-1]
+        u = dict(zip(b.nodes.tolist(), b.values[:, :3], strict=True))
+        U = np.array([u[int(n) + 1] for n in top])
+        end[tag] = (U[:, 1].mean(),
+                    np.sum(X[:, 0] * U[:, 1] - X[:, 1] * U[:, 0]) / np.sum(X[:, 0]**2 + X[:, 1]**2))
+    P = parse_inp((tmp_path / "springs.inp").read_text())
+    assert not blocks(P, "DYNAMIC") and len(blocks(P, "STATIC")) == 2
+    assert not [b for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA"]
+    assert any("static stabilisation" in a for a in rep.approximations)
+    k, k_r = DAMP_F / end["plain"][0], DAMP_M / end["plain"][1]
+    uy, rz = end["springs"]
+    print(f"k = {k:.4g} N/mm, k_r = {k_r:.4g} N mm/rad; stabilised: {DAMP_F / uy:.4g}, "
+          f"{DAMP_M / rz:.4g} (expected {k + DAMP_C / tau:.4g}, {k_r + DAMP_CR / tau:.4g})")
+    assert DAMP_F / uy == pytest.approx(k + DAMP_C / tau, rel=2e-3)
+    assert DAMP_M / rz == pytest.approx(k_r + DAMP_CR / tau, rel=2e-3)
+    ground = dat_total_force(dat, "DASHPOT_GROUND")
+    assert ground[1] == pytest.approx(-DAMP_C / tau * uy, rel=5e-3)

@@ -102,7 +102,8 @@ def test_export_command_writes_every_format(tmp_path, capsys):
 
 def test_export_command_writes_the_stabilisation_on_request(tmp_path, capsys):
     """--damping: the femur's and patella's dashpots (fe_model.DAMPING) in the .inp, the
-    CalculiX steps after the light contact *DYNAMIC; refused for FEBio, which has none."""
+    CalculiX steps after the light contact *DYNAMIC; --damping springs: springs of c / tau
+    on the same cross, the steps *STATIC; refused for FEBio, which has none."""
     from test_export_abaqus import blocks, parse_inp
 
     out = tmp_path / "d.inp"
@@ -114,6 +115,15 @@ def test_export_command_writes_the_stabilisation_on_request(tmp_path, capsys):
     assert [b[0] for b in P if b[0] in ("STATIC", "DYNAMIC")] == ["STATIC", "DYNAMIC", "DYNAMIC"]
     side = json.loads(Path(str(out) + ".json").read_text())
     assert not any("no viscous stabilisation" in a for a in side["approximations"])
+    # as springs for static steps: the same cross, SPRINGA of c / 0.2 s, every step *STATIC
+    out = tmp_path / "s.inp"
+    assert main(["export", str(RECIPE), "--format", "abaqus", "--flavour", "calculix",
+                 "--damping", "springs", "--out", str(out)]) == 0
+    P = parse_inp(out.read_text())
+    stab = [b for b in blocks(P, "SPRING") if b[1]["ELSET"].startswith("STAB_")]
+    assert not [b for b in blocks(P, "ELEMENT") if b[1]["TYPE"] == "DASHPOTA"]
+    assert {float(b[2][-1][0]) for b in stab} == {0.25 / 0.2}  # the dashpots' 0.25 N s/mm
+    assert [b[0] for b in P if b[0] in ("STATIC", "DYNAMIC")] == ["STATIC"] * 3
     assert main(["export", str(RECIPE), "--format", "febio", "--damping",
                  "--out", str(tmp_path / "d.feb")]) == 1
     assert "no dashpots" in capsys.readouterr().out and not (tmp_path / "d.feb").exists()
@@ -222,6 +232,18 @@ def test_knee_decks_carry_the_load_history(knee_and_loads, tmp_path):
     assert all(nl_e.get("node_set") in sets for nl_e in nl)
     assert not [r for r in root.find("Rigid").findall("rigid_load") if r.find("rb").text ==
                 "RIGID_patella"]
+    # CalculiX judges forces against the step's largest applied load, as msfe judges them
+    # against the load carried (abaqus._controls): the stance step's is the LoadHistory's
+    # largest |F_femur| + |F_patella|; Abaqus keeps its own criteria
+    assert not blocks(P, "CONTROLS")
+    write_inp(model, tmp_path / "c.inp", InpOptions(flavour="calculix",
+                                                    hold_first_step=first_step_hold(knee)))
+    ctl = blocks(parse_inp((tmp_path / "c.inp").read_text()), "CONTROLS")
+    assert len(ctl) == 3 and all(b[1]["PARAMETERS"] == "FIELD" for b in ctl)
+    R_n, C_n, _, q_u, R_p = (float(v) for v in ctl[-1][2][0][:5])
+    ref = (np.linalg.norm(lh.F_femur, axis=1) + np.linalg.norm(lh.F_patella, axis=1)).max()
+    assert q_u == pytest.approx(ref, rel=1e-9)
+    assert (R_n, R_p, C_n) == (model.options.rtol, model.options.rtol_late, 1e30)
 
 
 @pytest.mark.skipif(ccx_executable() is None,
@@ -245,6 +267,63 @@ def test_knee_first_frame_loads_balanced_in_calculix(knee_and_loads, tmp_path):
     print(f"first frame: applied {applied} N, reactions {react} N")
     assert np.abs(react + applied).max() < 1e-3 * np.linalg.norm(applied)
     assert np.allclose(dat_total_force(dat, "RP_FEMUR"), lh.F_femur[0], atol=1e-3)
+
+
+def _stabilised_stance_in_ccx(knee, lh, tmp_path, threads=2):
+    """The knee deck with msfe's stabilisation as springs (damping_as "springs", every step
+    *STATIC) through ccx; returns (stance times, applied RP forces, reactions by set)."""
+    from msfe.knee.fe_model import DAMPING
+
+    model, _ = knee_model(knee, lh, damping=DAMPING)
+    rep = write_inp(model, tmp_path / "knee.inp",
+                    InpOptions(flavour="calculix", hold_first_step=first_step_hold(knee),
+                               damping_as="springs"))
+    assert any("static stabilisation" in a for a in rep.approximations)
+    run = run_ccx(tmp_path / "knee.inp", threads=threads, timeout=3600)
+    assert run.returncode == 0 and not run.problems, (run.problems, run.log[-1500:])
+    tot = {}
+    for b in read_dat(run.dat):
+        if b.what.startswith("total force"):
+            tot.setdefault(b.set, {})[b.time] = b.values[0]
+    t0 = 2 * T_CONTACT
+    ts = np.array(sorted(t for t in tot["TIBIAL_BONE"] if t >= t0 - 1e-9))
+    assert ts[-1] == pytest.approx(model.steps[-1].t_end, abs=1e-9)  # the whole stance
+    th = t0 + lh.time - lh.time[0]
+    app = np.stack([np.interp(ts, th, lh.F_femur[:, k] + lh.F_patella[:, k]) for k in range(3)], 1)
+    react = {k: np.array([tot[k][t] for t in ts])
+             for k in ("TIBIAL_BONE", "SPRING_FIXED_ENDS", "DASHPOT_GROUND")}
+    return ts, app, react
+
+
+def _check_stance(ts, app, react):
+    err = np.abs(sum(react.values()) + app).max(axis=1)
+    stab = np.linalg.norm(react["DASHPOT_GROUND"], axis=1)
+    print(f"ccx stance to t = {ts[-1]:.3f} s in {len(ts)} increments: largest imbalance "
+          f"{err.max():.3g} N of {np.linalg.norm(app, axis=1).max():.4g} N; stabilising springs "
+          f"up to {stab.max():.3g} N (AP {np.abs(react['DASHPOT_GROUND'][:, 2]).max():.3g} N)")
+    assert err.max() < 1e-3 * np.linalg.norm(app, axis=1).max()
+
+
+@pytest.mark.skipif(ccx_executable() is None,
+                    reason="CalculiX (ccx) not on PATH: apt-get install calculix-ccx")
+def test_knee_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
+    """The knee's first 12 stance frames through ccx (~4.5 min), past t = 0.29 s where the
+    deck without stabilisation stops (the patella's antero-posterior DOF): at every stance
+    increment the reactions under the tibial bone, at the fixed ligament / horn ends and
+    at the stabilising springs' fixed ends balance the applied femoral + patellar force."""
+    from msfe.studies.trial import cut_stance
+
+    knee, lh = knee_and_loads
+    _check_stance(*_stabilised_stance_in_ccx(knee, cut_stance(lh, frames=12), tmp_path))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(ccx_executable() is None,
+                    reason="CalculiX (ccx) not on PATH: apt-get install calculix-ccx")
+def test_knee_full_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
+    """The whole stance (80 increments, ~10 min on one thread): as above."""
+    knee, lh = knee_and_loads
+    _check_stance(*_stabilised_stance_in_ccx(knee, lh, tmp_path))
 
 
 def test_knee_with_an_frpve_set_is_poroelastic_in_abaqus(knee_and_loads, tmp_path):

@@ -18,7 +18,12 @@ silently.
 Viscous stabilisation of a reference point (msfe.fe.stabilize.RPDamping) becomes DASHPOTA
 elements on a cross of six nodes coupled to the RP (dashpot_cross, docs/theory.md part H,
 "Export to external FE codes" section 3). CalculiX ignores dashpots in *STATIC, so its steps
-in which a damped RP moves under load are *DYNAMIC, ALPHA=-0.3 with a small density.
+in which a damped RP moves under load are *DYNAMIC, ALPHA=-0.3 with a small density. With
+InpOptions.damping_as = "springs" the cross carries SPRINGA of stiffness c / stabilise_tau
+instead and every step stays *STATIC (a spring to the start position, for static codes).
+
+CalculiX's force criterion is set in msfe's terms for models that judge forces against
+the load carried (SolverOptions.force_scale "load": _controls).
 """
 
 from __future__ import annotations
@@ -93,6 +98,12 @@ class InpOptions:
     # paper's displacement-controlled light-contact step, for codes that cannot find
     # equilibrium of a load-controlled body that starts out of contact
     hold_first_step: dict | None = None
+    # how a reference point's viscous stabilisation (RPDamping) is written: "dashpots"
+    # (DASHPOTA; CalculiX then runs the steps after the first as *DYNAMIC) or "springs"
+    # (SPRINGA of stiffness c / stabilise_tau on the same cross, every step *STATIC: a
+    # spring to the start position in place of the dashpot, for static codes)
+    damping_as: str = "dashpots"
+    stabilise_tau: float = 0.2  # s
 
 
 class _Deck:
@@ -101,6 +112,10 @@ class _Deck:
             raise ExportError(f"flavour {opt.flavour!r}: use 'abaqus' or 'calculix'")
         if opt.ccx_state not in ("equilibrium", "instantaneous"):
             raise ExportError(f"ccx_state {opt.ccx_state!r}: use 'equilibrium' or 'instantaneous'")
+        if opt.damping_as not in ("dashpots", "springs"):
+            raise ExportError(f"damping_as {opt.damping_as!r}: use 'dashpots' or 'springs'")
+        if not opt.stabilise_tau > 0:
+            raise ExportError(f"stabilise_tau = {opt.stabilise_tau}: give a time > 0 (s)")
         if opt.solid_element not in ("C3D8", "C3D8H"):
             raise ExportError(f"solid_element {opt.solid_element!r}: use C3D8 or C3D8H")
         self.m, self.opt = model, opt
@@ -128,7 +143,7 @@ class _Deck:
     @property
     def dynamic(self) -> bool:
         """CalculiX steps with dashpots must be *DYNAMIC (it ignores them in *STATIC)."""
-        return self.ccx and bool(self.crosses)
+        return self.ccx and bool(self.crosses) and self.opt.damping_as == "dashpots"
 
     def new_node(self, key: str, xyz) -> int:
         nid = self.next_node
@@ -692,17 +707,33 @@ def _dashpots(d: _Deck, inter):
     if inter.rp not in d.crosses:
         return
     L, dashpots = d.crosses[inter.rp]
+    springs = d.opt.damping_as == "springs"
+    tau = d.opt.stabilise_tau
     key = [f"{c:.10g}" for _, _, c in dashpots]  # the least-squares c_ab agree to rounding
     for j, k in enumerate(sorted(set(key), key=float)):
-        es = d.names("elset", f"DASH_{inter.name}_{j}")
-        d.w(f"*ELEMENT, TYPE=DASHPOTA, ELSET={es}")
+        es = d.names("elset", f"{'STAB' if springs else 'DASH'}_{inter.name}_{j}")
+        d.w(f"*ELEMENT, TYPE={'SPRINGA' if springs else 'DASHPOTA'}, ELSET={es}")
         for (node, g, _), kc in zip(dashpots, key, strict=True):
             if kc == k:
                 d.w(f"{d.next_elem}, {node}, {g}")
                 d.next_elem += 1
-        d.w(f"*DASHPOT, ELSET={es}", "", num(float(k)))
+        if springs:
+            d.w(f"*SPRING, ELSET={es}", "", num(float(k) / tau))
+        else:
+            d.w(f"*DASHPOT, ELSET={es}", "", num(float(k)))
     where = ("on the RP node" if L == 0.0 else
              f"on six nodes at +-{L:.4g} mm from the RP along x, y, z, coupled to it")
+    if springs:
+        c = inter.coefficients()
+        d.rep.approx(
+            f"damping {inter.name!r} (msfe's dashpot on the RP DOFs, theory C21) written as a "
+            f"static stabilisation: {len(dashpots)} SPRINGA elements {where}, each to a fixed "
+            f"node {DASHPOT_REACH:g} mm away, of stiffness c / tau (tau = {tau:g} s: "
+            f"{np.round(c / tau, 6).tolist()} N/mm, N mm/rad on the RP). A spring to the start "
+            "position in place of a dashpot: it resists displacement, not velocity, so its "
+            "force grows with the body's travel; the fixed nodes' reactions (set "
+            "DASHPOT_GROUND in the .dat) show what it carries")
+        return
     d.rep.approx(
         f"damping {inter.name!r} (msfe's backward-Euler dashpot on the RP DOFs, theory C21) "
         f"written as {len(dashpots)} DASHPOTA elements {where}, each to a fixed node "
@@ -930,6 +961,7 @@ def _steps(d: _Deck, nlgeom: bool):
                 f"{num(dt)}, {num(period)}, {num(dmin)}, {num(dmax)}")
         else:
             d.w("*STATIC", f"{num(dt)}, {num(period)}, {num(dmin)}, {num(dmax)}")
+        _controls(d, s, t0, t1)
         if k == 0:
             d.w(*d.bc_lines, *_hold_lines(d), *d.step_lines)
         elif k == 1 and d.opt.hold_first_step:
@@ -937,6 +969,62 @@ def _steps(d: _Deck, nlgeom: bool):
                 *_op_new(d.bc_lines))
         _output(d)
         d.w("*END STEP")
+
+
+def load_scale(model: Model, t0: float, t1: float) -> float:
+    """The largest total applied force (N) over [t0, t1]: the sum of each reference point's
+    force magnitude (DOF and point loads) and of the nodal forces, at the amplitudes' times."""
+    amps = [ld.amplitude for rp in model.reference_points for ld in (*rp.loads, *rp.point_loads)]
+    amps += [f.amplitude for f in model.nodal_forces]
+    ts = [t0, t1] + [t for a in amps if a is not None for t in a.time if t0 <= t <= t1]
+    ts = np.unique(ts)
+    total = np.zeros(len(ts))
+    for rp in model.reference_points:
+        F = np.zeros((len(ts), 3))
+        for ld in (*rp.loads, *rp.point_loads):
+            if ld.dof in ("ux", "uy", "uz"):
+                F[:, "xyz".index(ld.dof[1])] += ld.value * (1.0 if ld.amplitude is None
+                                                            else ld.amplitude(ts))
+        total += np.linalg.norm(F, axis=1)
+    for f in model.nodal_forces:
+        n = len(model.nodes_of(f.nodes, "nodal force"))
+        v = np.abs(np.broadcast_to(np.asarray(f.value, float), (n,))).sum()
+        total += v * np.abs(1.0 if f.amplitude is None else f.amplitude(ts))
+    return float(total.max())
+
+
+def _controls(d: _Deck, s, t0: float, t1: float):
+    """CalculiX's force criterion in msfe's terms (SolverOptions.force_scale "load").
+
+    ccx judges the largest residual force against R_n times the average nodal force of the
+    increment; for a knee most nodes carry nothing, so that average is ~0.25 N and the
+    criterion ~1e-3 N, below the floor that non-smooth contact leaves (a meniscal point on
+    a femoral facet edge: ~0.05 N, as in msfe's own solve, part H section 5). *CONTROLS
+    gives the average as q_u = the step's largest applied load, R_n = rtol and, after
+    ccx's I_P = 9 iterations (msfe's late_iters), R_p = rtol_late; the correction
+    criterion C_n is dtol (none without one: msfe's knee has none)."""
+    o = d.m.options
+    if not d.ccx or o.force_scale != "load":
+        return
+    q = load_scale(d.m, t0, t1)
+    if q <= 0:
+        return
+    rp = o.rtol_late if o.rtol_late is not None else 0.02
+    # no displacement test in msfe: none in ccx either (after cut-backs the increment's
+    # largest motion is a few hundredths of a mm, below the contact chatter's corrections)
+    cn = o.dtol if o.dtol is not None else 1e30
+    d.w("*CONTROLS, PARAMETERS=FIELD",
+        f"{num(o.rtol)}, {num(cn)}, 0.01, {num(q)}, {num(rp)}, 1.e-5, 1.e-3, 1.e-8")
+    d.rep.approx(f"step {s.name!r}: CalculiX's force criterion relative to the step's largest "
+                 f"applied load ({q:.4g} N; msfe: the load carried) instead of the average "
+                 f"nodal force: largest residual <= {o.rtol:g} x {q:.4g} N, after 9 iterations "
+                 f"{rp:g} x; "
+                 + (f"correction criterion {cn:g}" if o.dtol is not None else
+                    "no correction criterion (C_n = 1e30), as msfe's")
+                 + " (*CONTROLS, PARAMETERS=FIELD)")
+    if o.late_iters != 9:
+        d.rep.approx(f"late_iters = {o.late_iters}: CalculiX switches to R_p after its own "
+                     "I_P = 9 iterations")
 
 
 def _hold_lines(d: _Deck) -> list[str]:

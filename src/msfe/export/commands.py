@@ -21,10 +21,12 @@ def register(sub):
                                        "tibial_cartilage, patellar_cartilage, menisci tables "
                                        "(default: the stated elastic assumption, "
                                        "docs/theory.md part H)")
-    p.add_argument("--damping", action="store_true",
+    p.add_argument("--damping", nargs="?", const="dashpots", choices=("dashpots", "springs"),
                    help="write the viscous stabilisation of the femur and patella that msfe's "
-                        "own solve uses (knee.fe_model.DAMPING) as dashpot elements (.inp "
-                        "only); CalculiX then runs the steps after the first as *DYNAMIC")
+                        "own solve uses (knee.fe_model.DAMPING) (.inp only): as dashpot "
+                        "elements (the default; CalculiX then runs the steps after the first "
+                        "as *DYNAMIC), or as springs of stiffness c / 0.2 s to the start "
+                        "position for static steps")
     p.add_argument("--out", required=True, help="output file (.inp, .feb, .vtu)")
     p.add_argument("--run-ccx", action="store_true",
                    help="run CalculiX on the written deck and report reactions and contact")
@@ -95,7 +97,8 @@ def run(args) -> int:
             from msfe.knee.fe_model import first_step_hold
 
             rep = write_inp(model, out, InpOptions(flavour=args.flavour, source=loads_path,
-                                                   hold_first_step=first_step_hold(knee)))
+                                                   hold_first_step=first_step_hold(knee),
+                                                   damping_as=args.damping or "dashpots"))
         elif args.format == "febio":
             from msfe.export.febio import write_feb
 
