@@ -98,6 +98,15 @@ def test_export_command_writes_every_format(tmp_path, capsys):
     m = meshio.read(tmp_path / "vtu.vtu")
     assert "nset:femoral_bone" in m.point_data and "block" in m.cell_data
     assert "approximated" in capsys.readouterr().out
+    # the CalculiX flavour carries msfe's stabilisation as springs unless told otherwise
+    side = {f: json.loads((tmp_path / f).read_text())["approximations"]
+            for f in ("abaqus.inp.json", "abaqus--flavour_calculix.inp.json")}
+    assert any("static stabilisation" in a for a in side["abaqus--flavour_calculix.inp.json"])
+    assert any("no viscous stabilisation" in a for a in side["abaqus.inp.json"])
+    out = tmp_path / "bare.inp"
+    assert main(["export", str(RECIPE), "--format", "abaqus", "--flavour", "calculix",
+                 "--damping", "none", "--out", str(out)]) == 0
+    assert "SPRINGA, ELSET=STAB_" not in out.read_text()
 
 
 def test_export_command_writes_the_stabilisation_on_request(tmp_path, capsys):

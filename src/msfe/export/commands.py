@@ -21,12 +21,13 @@ def register(sub):
                                        "tibial_cartilage, patellar_cartilage, menisci tables "
                                        "(default: the stated elastic assumption, "
                                        "docs/theory.md part H)")
-    p.add_argument("--damping", nargs="?", const="dashpots", choices=("dashpots", "springs"),
-                   help="write the viscous stabilisation of the femur and patella that msfe's "
-                        "own solve uses (knee.fe_model.DAMPING) (.inp only): as dashpot "
-                        "elements (the default; CalculiX then runs the steps after the first "
-                        "as *DYNAMIC), or as springs of stiffness c / 0.2 s to the start "
-                        "position for static steps")
+    p.add_argument("--damping", nargs="?", const="dashpots", choices=("none", "dashpots", "springs"),
+                   help="the viscous stabilisation of the femur and patella that msfe's own "
+                        "solve uses (knee.fe_model.DAMPING), .inp only: as dashpot elements "
+                        "(bare --damping; CalculiX then runs the steps after the first as "
+                        "*DYNAMIC), as springs of stiffness c / 0.2 s to the start position "
+                        "for static steps (the default of --flavour calculix, with which ccx "
+                        "runs the knee's stance), or none (the default of --flavour abaqus)")
     p.add_argument("--out", required=True, help="output file (.inp, .feb, .vtu)")
     p.add_argument("--run-ccx", action="store_true",
                    help="run CalculiX on the written deck and report reactions and contact")
@@ -84,21 +85,25 @@ def run(args) -> int:
             from msfe.knee.fe_model import materials_from_library
 
             mats = materials_from_library(args.materials)
-        if args.damping and args.format != "abaqus":
+        if args.damping is None:
+            args.damping = "springs" if (args.format == "abaqus" and args.flavour == "calculix") \
+                else "none"
+        if args.damping != "none" and args.format != "abaqus":
             raise ExportError(f"--damping: the {args.format} writer has no dashpots; the "
                               "stabilisation is written for --format abaqus (either flavour)")
         from msfe.knee.fe_model import DAMPING
 
         model, info = knee_model(knee, loads, materials=mats,
-                                 damping=DAMPING if args.damping else None)
+                                 damping=DAMPING if args.damping != "none" else None)
         out = Path(args.out)
         if args.format == "abaqus":
             from msfe.export.abaqus import InpOptions, write_inp
             from msfe.knee.fe_model import first_step_hold
 
+            as_ = "springs" if args.damping == "springs" else "dashpots"
             rep = write_inp(model, out, InpOptions(flavour=args.flavour, source=loads_path,
                                                    hold_first_step=first_step_hold(knee),
-                                                   damping_as=args.damping or "dashpots"))
+                                                   damping_as=as_))
         elif args.format == "febio":
             from msfe.export.febio import write_feb
 

@@ -392,8 +392,8 @@ def knee_model(knee, loads, materials: dict | None = None, ligaments=None,
                      "docs/theory.md part H section 5); a static solver without them may stop "
                      "early in the stance (CalculiX on the coarse knee: t = 0.29 s); "
                      "`msfe export --damping` writes them as dashpot elements, `--damping "
-                     "springs` as springs of c / 0.2 s for static steps (CalculiX then runs "
-                     "the coarse knee's whole stance)")
+                     "springs` (the CalculiX flavour's default) as springs of c / 0.2 s for "
+                     "static steps (CalculiX then runs the coarse knee's whole stance)")
     if damping is not None:
         from msfe.fe.stabilize import RPDamping
 
