@@ -188,9 +188,9 @@ def test_two_layers_ccx_agrees_with_msfe(tmp_path):
     element forces at its free contact nodes (ccx's SURFACE TO SURFACE nodal CPRESS is
     extrapolated from integration points and does not sum to the load). The contact
     area compared is that of the Hertz-like distribution with the same second moment of
-    the nodal forces (pi a^2, a^2 = sum f r^2 / (0.4 sum f)); the area of nodes above
-    0.01 MPa differs by the ring of edge nodes onto which ccx's face integration spreads
-    load (printed)."""
+    the nodal forces (pi a^2, a^2 = sum f r^2 / (0.4 sum f)), and that of the nodes above
+    0.05 MPa; the area of nodes above 0.01 MPa differs by the ring of edge nodes onto which
+    ccx's face integration spreads a little load (printed)."""
     from msfe.export.ccx import frd_last
     from msfe.fe.results import read_results
     from msfe.fe.solver import solve
@@ -220,6 +220,11 @@ def test_two_layers_ccx_agrees_with_msfe(tmp_path):
           f"{area[p_ccx > 0.01].sum():.4g}, msfe {area[p_ms > 0.01].sum():.4g} mm^2")
     assert abs(p_ccx.max() / p_ms.max() - 1) < 0.05
     assert abs(hertz_area(p_ccx) / hertz_area(p_ms) - 1) < 0.05
+    # the area of nodes above 0.05 MPa (0.6 % of the peak) is the same 45 nodes, 246.4 mm^2,
+    # in both; at 0.01 MPa the ring at r = 9.6 mm (0.016 MPa in ccx, 0.006 in msfe: 0.1-0.2 %
+    # of the peak) falls on either side of the threshold (313 vs 268 mm^2)
+    a_ccx, a_ms = area[p_ccx > 0.05].sum(), area[p_ms > 0.05].sum()
+    assert abs(a_ccx / a_ms - 1) < 0.05
 
 
 def test_run_ccx_brings_results_back(tmp_path, capsys):
