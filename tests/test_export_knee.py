@@ -332,7 +332,7 @@ def test_knee_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, 
 def test_knee_full_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
     """The whole stance (80 increments, ~10 min on one thread): as above."""
     knee, lh = knee_and_loads
-    _check_stance(*_stabilised_stance_in_ccx(knee, lh, tmp_path))
+    _check_stance(*_stabilised_stance_in_ccx(knee, lh, tmp_path, threads=1))
 
 
 def test_knee_with_an_frpve_set_is_poroelastic_in_abaqus(knee_and_loads, tmp_path):
