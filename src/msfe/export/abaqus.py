@@ -974,10 +974,7 @@ def _steps(d: _Deck, nlgeom: bool):
 def load_scale(model: Model, t0: float, t1: float) -> float:
     """The largest total applied force (N) over [t0, t1]: the sum of each reference point's
     force magnitude (DOF and point loads) and of the nodal forces, at the amplitudes' times."""
-    amps = [ld.amplitude for rp in model.reference_points for ld in (*rp.loads, *rp.point_loads)]
-    amps += [f.amplitude for f in model.nodal_forces]
-    ts = [t0, t1] + [t for a in amps if a is not None for t in a.time if t0 <= t <= t1]
-    ts = np.unique(ts)
+    ts = np.unique([t0, t1] + [t for a in amplitudes_of(model) for t in a.time if t0 <= t <= t1])
     total = np.zeros(len(ts))
     for rp in model.reference_points:
         F = np.zeros((len(ts), 3))
