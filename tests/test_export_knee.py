@@ -278,7 +278,7 @@ def test_knee_first_frame_loads_balanced_in_calculix(knee_and_loads, tmp_path):
     assert np.allclose(dat_total_force(dat, "RP_FEMUR"), lh.F_femur[0], atol=1e-3)
 
 
-def _stabilised_stance_in_ccx(knee, lh, tmp_path, threads=2):
+def _stabilised_stance_in_ccx(knee, lh, tmp_path, threads=1):
     """The knee deck with msfe's stabilisation as springs (damping_as "springs", every step
     *STATIC) through ccx; returns (stance times, applied RP forces, reactions by set)."""
     from msfe.knee.fe_model import DAMPING
@@ -316,7 +316,9 @@ def _check_stance(ts, app, react):
 @pytest.mark.skipif(ccx_executable() is None,
                     reason="CalculiX (ccx) not on PATH: apt-get install calculix-ccx")
 def test_knee_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
-    """The knee's first 12 stance frames through ccx (~4.5 min), past t = 0.29 s where the
+    """The knee's first 12 stance frames through ccx (~7 min on one thread: on two, ccx's
+    threaded sums take another path, and a CI run stopped there with "too many cutbacks";
+    one thread is deterministic), past t = 0.29 s where the
     deck without stabilisation stops (the patella's antero-posterior DOF): at every stance
     increment the reactions under the tibial bone, at the fixed ligament / horn ends and
     at the stabilising springs' fixed ends balance the applied femoral + patellar force."""
@@ -332,7 +334,7 @@ def test_knee_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, 
 def test_knee_full_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
     """The whole stance (80 increments, ~10 min on one thread): as above."""
     knee, lh = knee_and_loads
-    _check_stance(*_stabilised_stance_in_ccx(knee, lh, tmp_path, threads=1))
+    _check_stance(*_stabilised_stance_in_ccx(knee, lh, tmp_path))
 
 
 def test_knee_with_an_frpve_set_is_poroelastic_in_abaqus(knee_and_loads, tmp_path):
