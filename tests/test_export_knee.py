@@ -317,8 +317,8 @@ def _check_stance(ts, app, react):
                     reason="CalculiX (ccx) not on PATH: apt-get install calculix-ccx")
 def test_knee_stance_runs_in_calculix_with_static_stabilisation(knee_and_loads, tmp_path):
     """The knee's first 12 stance frames through ccx (~7 min on one thread: on two, ccx's
-    threaded sums take another path, and a CI run stopped there with "too many cutbacks";
-    one thread is deterministic), past t = 0.29 s where the
+    threaded sums take another path, and CI's run stopped there with "too many cutbacks"
+    though it passed on this machine), past t = 0.29 s where the
     deck without stabilisation stops (the patella's antero-posterior DOF): at every stance
     increment the reactions under the tibial bone, at the fixed ligament / horn ends and
     at the stabilising springs' fixed ends balance the applied femoral + patellar force."""
