@@ -166,10 +166,12 @@ def test_cut_stance_keeps_the_first_frames():
         cut_stance(lh, stance_end=0.1 * dt)
 
 
-def test_an_stl_spec_as_the_knee_is_refused_with_the_reason(tmp_path):
+def test_an_stl_spec_without_femoral_cartilage_is_refused_with_the_reason(tmp_path):
+    """The bundled smith2019 set has no femoral cartilage (nor landmarks): a study cannot
+    make a knee of it and says why (tests/test_knee_stl_model.py runs a complete spec)."""
     stl = FE_MODELS / "knee_healthy_smith2019" / "stl.toml"
-    with pytest.raises(StudyError, match=r"knee = .*stl\.toml is an STL spec; a study needs a "
-                                         "parametric knee recipe"):
+    with pytest.raises(StudyError, match=r"knee = .*stl\.toml: .*a knee model needs every part "
+                                         r".*no \['femoral_cartilage'\]"):
         load_study(study_file(tmp_path, knee=stl))
 
 

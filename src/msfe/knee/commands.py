@@ -72,7 +72,15 @@ def _stl(args, t0) -> int:
 
     model = build_from_spec(args.from_stl)
     mesh, parts = model.mesh, model.parts
-    paths = write_stl_model(mesh, args.out)
+    knee = None
+    if _has_knee_table(args.from_stl):
+        from msfe.knee.output import write_knee
+        from msfe.knee.stl_knee import knee_from_spec
+
+        knee = knee_from_spec(args.from_stl, stl_model=model)  # landmarks, sets, start pose
+        paths = write_knee(knee, args.out)
+    else:
+        paths = write_stl_model(mesh, args.out)
     print(f"knee from {args.from_stl}: {mesh.n_elements} hex8, {mesh.n_nodes} nodes "
           f"(built in {time.perf_counter() - t0:.1f} s)")
     print(f"{'part':<26}{'elements':>9}{'thickness min/mean/max (mm)':>30}"
@@ -89,8 +97,21 @@ def _stl(args, t0) -> int:
         print("no [frames] in the spec: the mesh stays in the surfaces' frame (mm)")
     else:
         print("mesh written in the tibial FEA frame from the spec's [frames] landmarks")
+    if knee is not None:
+        print(f"knee model {knee.name} ([knee] table): start pose flexion "
+              f"{knee.pose['flexion_deg']} deg, gap {knee.pose['gap']} mm, femur moved "
+              f"{knee.pose['femur_dy']:.3f} mm along y, menisci lifted "
+              f"{knee.pose['meniscus_medial_lift']:.3f} / {knee.pose['meniscus_lateral_lift']:.3f} "
+              f"mm; {len(knee.ligaments)} ligaments; a study can run it (knee = this spec)")
     print(f"wrote {paths['h5']} and {paths['vtu']}")
     return 0
+
+
+def _has_knee_table(path) -> bool:
+    import tomllib
+    from pathlib import Path
+
+    return "knee" in tomllib.loads(Path(path).read_text())
 
 
 def _quality(q, indent=""):

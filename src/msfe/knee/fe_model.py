@@ -224,14 +224,33 @@ def horn_anchors(X, tibia) -> np.ndarray:
     return X + L * np.stack([e1, e2, e3])
 
 
-def knee_at_first_frame(recipe, loads, reference: bool = False):
-    """The recipe's knee built at the LoadHistory's first-frame flexion (the paper's start
-    pose), so the first steps do not rotate the femur through the small start gap under
-    load. reference=False skips the exact reference integrals (build time)."""
+def knee_from_file(path, flexion_deg: float | None = None, reference: bool = False):
+    """The KneeModel of a parametric recipe or of an STL spec with landmarks
+    (msfe.knee.stl_knee), its femur at flexion_deg (None: the recipe's start pose or the
+    imaged pose). reference=False skips a recipe's exact reference integrals (build time)."""
     from msfe.knee.build import build_knee
     from msfe.knee.recipe import load_recipe
+    from msfe.knee.stl_knee import is_stl_spec, knee_from_spec
 
-    rec = load_recipe(recipe) if not isinstance(recipe, dict) else dict(recipe)
+    if is_stl_spec(path):
+        return knee_from_spec(path, flexion_deg)
+    rec = load_recipe(path)
+    if flexion_deg is not None:
+        rec["pose.flexion_deg"] = float(flexion_deg)
+    return build_knee(rec, reference=reference)
+
+
+def knee_at_first_frame(recipe, loads, reference: bool = False):
+    """The knee (a recipe dict, or a recipe or STL spec file) at the LoadHistory's
+    first-frame flexion (the paper's start pose), so the first steps do not rotate the
+    femur through the small start gap under load: a recipe is built at that pose, an STL
+    knee's femur and patella are turned to it about the femoral origin. reference=False
+    skips the exact reference integrals (build time)."""
+    from msfe.knee.build import build_knee
+
+    if not isinstance(recipe, dict):
+        return knee_from_file(recipe, float(loads.flexion[0]), reference)
+    rec = dict(recipe)
     rec["pose.flexion_deg"] = float(loads.flexion[0])
     return build_knee(rec, reference=reference)
 

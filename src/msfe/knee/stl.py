@@ -559,8 +559,12 @@ def mesh_part(
     if phi is not None:  # menisci: circumferential = tangent of the strip's angle
         tang = proj.to_xyz(np.column_stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)]))
         tang = tang - proj.to_xyz(np.zeros(3))
-        mesh.node_fields["circumferential"] = tangent_field(part.normal, tang[part.column], name)
-        mesh.node_fields["split_line"] = mesh.node_fields["circumferential"]
+        # the hoop itself, in the fitted plane, as the parametric builder's: projected onto
+        # the articular tangent plane it turned up to 60 deg out of the plane where that
+        # surface faces along the hoop (horn ends, the steep inner edge)
+        mesh.node_fields["circumferential"] = tang[part.column] / np.linalg.norm(
+            tang[part.column], axis=1, keepdims=True)
+        mesh.node_fields["split_line"] = tangent_field(part.normal, tang[part.column], name)
     else:
         mesh.node_fields["split_line"] = tangent_field(part.normal, split_line, name)
     try:

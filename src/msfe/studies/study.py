@@ -313,11 +313,13 @@ def _check_recipe(path, key, knee: Path):
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: {key} = {knee}: not valid TOML ({exc})") from exc
     if "stl" in d:
-        # msfe.knee.stl meshes the segmented parts but gives no KneeModel (femur, reference
-        # points, ligaments), which knee_model needs
-        raise StudyError(f"{path}: {key} = {knee} is an STL spec; a study needs a parametric "
-                         "knee recipe (see fe_models/default_knee/knee.toml): knee models from "
-                         "STL surfaces do not yet carry the femur, reference points and ligaments")
+        from msfe.knee.stl import StlError
+        from msfe.knee.stl_knee import check_knee_table
+
+        try:
+            check_knee_table(knee, d)
+        except StlError as exc:
+            raise StudyError(f"{path}: {key} = {knee}: {exc}") from exc
 
 
 def _check_materials(path, key, mats: Path):
@@ -538,18 +540,17 @@ def run_study(study: Study, out: Path | None = None, progress=print, jobs: int |
                      f"({axial.max() / bw:.2f} BW); figure {fig}")
     summary["stages"]["loads"] = "done"
     # (2) knee models
-    from msfe.knee.build import build_knee
+    from msfe.knee.fe_model import knee_from_file
     from msfe.knee.output import write_knee
-    from msfe.knee.recipe import load_recipe
 
     for i, sub in enumerate(study.subjects):
         tk = time.perf_counter()
         key = f"subjects[{i}].knee" if study.cohort else "knee"
         try:
-            knee = build_knee(load_recipe(sub.knee))
+            knee = knee_from_file(sub.knee, reference=True)
         except ValueError as exc:
             raise StudyError(f"{study.path}: {key} = {sub.knee} does not mesh: {exc}; fix the "
-                             "recipe value named there") from exc
+                             "recipe or spec value named there") from exc
         kdir = subject_dir(study, out, sub) / "knee"
         paths = write_knee(knee, kdir)
         fig = _mesh_figure(knee, kdir / "knee.png")

@@ -109,11 +109,9 @@ def build_trial_model(spec: TrialSpec):
         knee_model,
         materials_from_library,
     )
-    from msfe.knee.recipe import load_recipe
-
     full = read_loads(spec.loads)
     # the paper's start pose: the knee at the first stance frame's flexion
-    knee = knee_at_first_frame(load_recipe(spec.knee), full)
+    knee = knee_at_first_frame(spec.knee, full)
     loads = cut_stance(full, spec.frames, spec.stance_end)
     mats = materials_from_library(spec.materials) if spec.materials else None
     model, info = knee_model(knee, loads, mats, ramp_prestrain=True,

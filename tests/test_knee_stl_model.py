@@ -1,0 +1,264 @@
+"""A knee model from STL surfaces and landmarks (msfe.knee.stl_knee), checked by a round
+trip: the coarse parametric knee's six parts written as closed STL surfaces in a made-up
+scan frame (rotated and moved), with its landmarks, meshed again by the STL route and
+compared with the parametric knee: geometry, frames, attachments and the FE solution of
+the light-contact and first-frame steps."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from msfe.knee.stl import StlError
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "fe_models" / "default_knee_coarse" / "knee.toml"
+LOADS = ROOT / "fe_models" / "gait" / "default_loads.h5"
+A = np.deg2rad(20.0)
+# scan frame: X_scan = RS X + TS (the parametric geometry frame turned and moved)
+RS = np.array([[np.cos(A), 0, np.sin(A)], [0, 1, 0], [-np.sin(A), 0, np.cos(A)]]) @ \
+    np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+TS = np.array([12.0, -40.0, 300.0])
+
+
+def _scan(p):
+    return RS @ np.asarray(p, float) + TS
+
+
+def _vec(v):
+    return "[" + ", ".join(f"{x:.9f}" for x in np.ravel(v)) + "]"
+
+
+def write_round_trip(out: Path, knee_table: bool = True) -> Path:
+    """The coarse parametric knee (recipe start pose, 5 deg) as STL surfaces + spec."""
+    import trimesh
+
+    from msfe.fe import hex8
+    from msfe.fe.mesh import boundary_faces
+    from msfe.knee.build import PARTS, build_knee
+    from msfe.knee.recipe import load_recipe
+
+    rec = load_recipe(RECIPE)
+    k = build_knee(rec, reference=False)
+    out.mkdir(parents=True, exist_ok=True)
+    for part in PARTS:
+        el = k.mesh.elements[k.mesh.element_sets[part]]
+        bf = boundary_faces(el)
+        fn = el[bf[:, 0][:, None], hex8.FACES[bf[:, 1]]]
+        s = trimesh.Trimesh(k.mesh.nodes @ RS.T + TS, np.vstack([fn[:, [0, 1, 2]], fn[:, [0, 2, 3]]]))
+        s.remove_unreferenced_vertices()
+        assert s.is_watertight
+        s.export(str(out / f"{part}.stl"))
+    t, R = k.frames["femur"]  # the landmarks move with the femur to its start pose
+    up, ant = RS @ np.array([0.0, 1.0, 0.0]), RS @ np.array([0.0, 0.0, 1.0])
+    L = ["[stl]", 'units = "mm"', "element_size = 2.6", "layers = 3", "t_min = 0.5",
+         f"articular_direction = {_vec(up)}", f"split_line = {_vec(ant)}", ""]
+    for part in PARTS:
+        L += [f"[stl.parts.{part}]", f'surface = "{part}.stl"']
+        if part == "femoral_cartilage":
+            L += ['projection = "cylinder"', "element_size = 3.4"]
+        elif part == "patellar_cartilage":
+            L += [f"articular_direction = {_vec(-ant)}", f"split_line = {_vec(up)}"]
+        elif part.startswith("meniscus"):
+            L += ["element_size = 1.0", "layers = 2"]
+        L.append("")
+    L.append("[frames]")
+    L += [f"{n} = {_vec(_scan(R @ np.asarray(rec[f'frames.{n}'], float) + t))}"
+          for n in ("medial_epicondyle", "lateral_epicondyle", "hip_centre")]
+    if knee_table:
+        L += ["", "[knee]", 'name = "round_trip"', "flexion_deg = 5.0", "gap = 0.3",
+              f"quadriceps_insertion = {_vec(_scan(k.load_points['patella']))}", ""]
+        for n, ends in k.ligaments.items():
+            L.append(f"[knee.ligaments.{n}]")
+            L += [f"{b} = {_vec(_scan(p))}" for b, p in ends.items()]
+        for m in ("meniscus_medial", "meniscus_lateral"):
+            L.append(f"[knee.meniscal_horns.{m}]")
+            L += [f"{w} = {_vec(_scan(k.meniscal_horns[f'{m}_horn_{w}']['tibia']))}"
+                  for w in ("anterior", "posterior")]
+    spec = out / "knee_stl.toml"
+    spec.write_text("\n".join(L) + "\n")
+    return spec
+
+
+@pytest.fixture(scope="module")
+def spec(tmp_path_factory):
+    return write_round_trip(tmp_path_factory.mktemp("stl_knee"))
+
+
+@pytest.fixture(scope="module")
+def parametric():
+    from msfe.knee.fe_model import knee_from_file
+
+    return knee_from_file(RECIPE)
+
+
+def test_round_trip_geometry_frames_and_attachments(spec, parametric):
+    """Everything lands where the parametric knee has it: the tibial FEA frame of the
+    scan is the parametric one moved down by the femur's start lift (both frames' origin
+    is the epicondyle midpoint at the imaged pose), the ligament and horn points to 1e-6 mm
+    after that shift, the parts' extents within 0.6 mm, volumes within 5 % (measured -1.0 %
+    femur to -3.7 % patella: the STL route trims the rim where it is thinner than t_min on
+    its 2.6-3.4 mm grid), and the start gap is met."""
+    from msfe.fe.mesh import element_jacobians
+    from msfe.knee.stl_knee import knee_from_spec
+
+    k = knee_from_spec(spec)
+    p = parametric
+    shift = p.frames["femur"][0]  # (0, femur_dy, 0) of the parametric build
+    assert k.pose["flexion_deg"] == 5.0 and k.pose["gap"] == 0.3
+    # the scan's femur already sits at the parametric start gap (plus the menisci's hair)
+    assert abs(k.pose["femur_dy"]) < 0.05
+    lift = k.reference_points["femur"]
+    assert np.allclose(k.reference_points["patella"], lift)
+    for name, ends in p.ligaments.items():
+        for b, pt in ends.items():
+            mine = k.ligaments[name][b] + shift - (lift if b in ("femur", "patella") else 0)
+            assert np.allclose(mine, pt, atol=1e-6), (name, b)
+    assert np.allclose(k.load_points["patella"] + shift - lift, p.load_points["patella"], atol=1e-6)
+    for h, v in p.meniscal_horns.items():
+        assert np.allclose(k.meniscal_horns[h]["tibia"] + shift, v["tibia"], atol=1e-6)
+        assert len(k.mesh.node_sets[h]) >= 10
+    Jk = element_jacobians(k.mesh.nodes, k.mesh.elements)[:, :8].sum(axis=1)
+    Jp = element_jacobians(p.mesh.nodes, p.mesh.elements)[:, :8].sum(axis=1)
+    for part in p.parts:
+        mv = lift if part in ("femoral_cartilage", "patellar_cartilage") else 0.0
+        if part.startswith("meniscus"):
+            mv = k.pose[f"{part}_lift"] * np.array([0, 1.0, 0])
+        X = k.mesh.nodes[k.mesh.node_sets[part]] + shift - mv
+        Y = p.mesh.nodes[p.mesh.node_sets[part]]
+        assert np.abs(X.min(0) - Y.min(0)).max() < 0.6, part
+        assert np.abs(X.max(0) - Y.max(0)).max() < 0.6, part
+        vk, vp = Jk[k.mesh.element_sets[part]].sum(), Jp[p.mesh.element_sets[part]].sum()
+        print(part, f"volume {vk / vp - 1:+.2%}")
+        assert vk == pytest.approx(vp, rel=0.05), part
+    # the tibial frame in the scan: axes RS, origin the femur's start position
+    o, Rt = k.frames["tibial_fea_in_geometry"]
+    assert np.allclose(Rt, RS, atol=1e-9)
+    assert np.allclose(o, _scan(shift), atol=1e-9)
+    for s in ("tibial_bone", "femoral_bone", "patellar_bone"):
+        assert len(k.mesh.node_sets[s])
+    assert 0 < len(k.mesh.surfaces["femoral_articular_trochlea"]) < len(k.mesh.surfaces["femoral_articular"])
+
+
+def test_the_femur_turns_to_the_requested_flexion(spec):
+    """At 25 deg the femur and patella are the parametric knee's at 25 deg relative to the
+    femoral origin (the rotation's sense and centre), the tibia and menisci unmoved."""
+    from msfe.knee.fe_model import knee_from_file
+    from msfe.knee.stl_knee import knee_from_spec
+
+    k5, k25 = knee_from_spec(spec), knee_from_spec(spec, 25.0)
+    p25 = knee_from_file(RECIPE, 25.0)
+    assert k25.pose["flexion_deg"] == 25.0 and k25.pose["imaged_flexion_deg"] == 5.0
+    for part in ("femoral_cartilage", "patellar_cartilage"):
+        X = k25.mesh.nodes[k25.mesh.node_sets[part]] - k25.reference_points["femur"]
+        Y = p25.mesh.nodes[p25.mesh.node_sets[part]] - p25.reference_points["femur"]
+        assert np.abs(X.min(0) - Y.min(0)).max() < 0.6, part
+        assert np.abs(X.max(0) - Y.max(0)).max() < 0.6, part
+    tib = k5.mesh.node_sets["tibial_cartilage_medial"]
+    assert np.array_equal(k5.mesh.nodes[tib], k25.mesh.nodes[tib])
+    # the gap is met again at the new pose
+    assert k25.pose["gap"] == 0.3 and k25.pose["femur_dy"] != k5.pose["femur_dy"]
+
+
+def test_round_trip_knee_carries_the_first_frame_as_the_parametric_one(spec):
+    """The light-contact and first-frame steps on both knees (the study's set-up): at the
+    first stance frame the tibial reaction of each plateau, its contact area and peak
+    pressure agree within 10 % (the STL route remeshes: femur 3.4 mm, menisci 1 mm facets,
+    against the parametric mesh's own; measured: reactions +6-8 %, areas +1 %, peaks
+    -4 / -8 %)."""
+    from msfe.fe.solver import solve
+    from msfe.knee.fe_model import CONTACT_PAIRS, DAMPING, knee_at_first_frame, knee_model
+    from msfe.post.stance import tibial_compartments
+    from msfe.post.tibial import tibial_metrics
+    from msfe.studies.trial import cut_stance, read_loads
+
+    full = read_loads(LOADS)
+    lh = cut_stance(full, 2)
+    out = {}
+    for which, src in (("parametric", RECIPE), ("stl", spec)):
+        knee = knee_at_first_frame(src, full)
+        model, _ = knee_model(knee, lh, ramp_prestrain=True, damping=DAMPING)
+        model = dataclasses.replace(model, steps=model.steps[:2])
+        res = spec.parent / f"{which}.h5"
+        solve(model, str(res))
+        m = tibial_metrics(res, tibial_compartments(knee.thickness, CONTACT_PAIRS))
+        out[which] = {s: {k: float(m[s][k][-1]) for k in ("peak_pressure", "contact_area",
+                                                          "reaction_y")}
+                      for s in ("medial", "lateral")}
+    print(out)
+    for side in ("medial", "lateral"):
+        for key in ("peak_pressure", "contact_area", "reaction_y"):
+            assert out["stl"][side][key] == pytest.approx(out["parametric"][side][key], rel=0.10), \
+                (side, key)
+
+
+def test_an_incomplete_spec_is_refused_with_the_fix(tmp_path):
+    from msfe.knee.stl_knee import check_knee_table, knee_from_spec
+
+    spec = write_round_trip(tmp_path / "a", knee_table=False)
+    with pytest.raises(StlError, match=r"needs a \[knee\] table with the ligament"):
+        knee_from_spec(spec)
+    import tomllib
+
+    d = tomllib.loads((ROOT / "fe_models" / "knee_healthy_smith2019" / "stl.toml").read_text())
+    with pytest.raises(StlError, match=r"no \['femoral_cartilage'\]"):
+        check_knee_table("smith", d)
+    d = tomllib.loads(write_round_trip(tmp_path / "b").read_text())
+    del d["knee"]["meniscal_horns"]["meniscus_lateral"]
+    with pytest.raises(StlError, match=r"meniscal_horns.meniscus_lateral\] needs anterior"):
+        check_knee_table("x", d)
+    d["knee"]["meniscal_horns"]["meniscus_lateral"] = {"anterior": [0, 0, 0], "posterior": [0, 0]}
+    with pytest.raises(StlError, match=r"posterior = \[0, 0\]: give a point"):
+        check_knee_table("x", d)
+    d["knee"]["ligaments"]["ACL"] = {"femur": [0.0, 0, 0], "fibula": [1.0, 0, 0]}
+    with pytest.raises(StlError, match="ACL"):
+        check_knee_table("x", d)
+    d["knee"]["colour"] = "red"
+    with pytest.raises(StlError, match=r"unknown key\(s\) \['colour'\]"):
+        check_knee_table("x", d)
+
+
+def test_a_study_takes_an_stl_knee(tmp_path):
+    """load_study accepts a complete STL spec and its knee stage writes that knee."""
+    from msfe.studies.study import load_study, run_study
+
+    spec = write_round_trip(tmp_path / "k")
+    f = tmp_path / "study.toml"
+    f.write_text(f'[study]\nname = "s"\nknee = "{spec}"\nreference = "normal"\nout = "out"\n'
+                 f'[[trials]]\nname = "normal"\nloads = "{LOADS}"\n[options]\nfe = false\n')
+    study = load_study(f)
+    summary = run_study(study, progress=lambda s: None)
+    info = summary["knee"]
+    assert info["name"] == "round_trip" and info["elements"] > 3000
+    assert Path(info["files"]["h5"]).exists()
+
+
+def test_mesh_and_export_commands_take_an_stl_knee(spec, tmp_path, capsys):
+    """`msfe mesh --from-stl` writes the knee with its landmarks when the spec has [knee];
+    `msfe export` writes its Abaqus deck with the seven ligaments and seven contact pairs."""
+    import h5py
+
+    from msfe.cli import main
+
+    assert main(["mesh", "--from-stl", str(spec), "--out", str(tmp_path / "m")]) == 0
+    assert "knee model round_trip ([knee] table)" in capsys.readouterr().out
+    with h5py.File(tmp_path / "m" / "knee.h5") as f:
+        assert sorted(f["knee/ligaments"]) == ["ACL", "LCL", "LPFL", "MCL", "MPFL", "PCL",
+                                               "patellar_tendon"]
+        assert len(f["knee/meniscal_horns"]) == 4
+    deck = tmp_path / "knee.inp"
+    assert main(["export", str(spec), "--loads", str(LOADS), "--format", "abaqus",
+                 "--out", str(deck)]) == 0
+    text = deck.read_text()
+    for lig in ("ACL", "PCL", "MCL", "LCL", "MPFL", "LPFL", "patellar_tendon"):
+        assert f"ELSET=SPR_ligaments_{lig}\n" in text
+    assert text.count("*CONTACT PAIR") == 7
+    # the CalculiX flavour's cylindrical orientation of the meniscus needs a hoop about a
+    # vertical axis; the STL route's hoop lies in each meniscus's fitted plane (here tilted
+    # up to 10 deg): refused, with the reason
+    assert main(["export", str(spec), "--loads", str(LOADS), "--format", "abaqus",
+                 "--flavour", "calculix", "--out", str(tmp_path / "c.inp")]) == 1
+    assert "not a hoop about one vertical axis" in capsys.readouterr().out
