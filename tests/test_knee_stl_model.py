@@ -221,24 +221,38 @@ def test_an_incomplete_spec_is_refused_with_the_fix(tmp_path):
         check_knee_table("x", d)
 
 
-def test_a_study_takes_an_stl_knee(tmp_path):
-    """load_study accepts a complete STL spec and its knee stage writes that knee."""
+def test_a_cohort_takes_an_stl_knee_subject(tmp_path, parametric):
+    """A cohort with a parametric and an STL subject: load_study accepts the complete spec,
+    the knee stage builds and writes both, and the STL subject's two-point medial force
+    uses its own tibial contact points (the parametric ones, moved by the start lift,
+    within 0.5 mm)."""
     from msfe.studies.study import load_study, run_study
 
     spec = write_round_trip(tmp_path / "k")
     f = tmp_path / "study.toml"
-    f.write_text(f'[study]\nname = "s"\nknee = "{spec}"\nreference = "normal"\nout = "out"\n'
-                 f'[[trials]]\nname = "normal"\nloads = "{LOADS}"\n[options]\nfe = false\n')
-    study = load_study(f)
-    summary = run_study(study, progress=lambda s: None)
-    info = summary["knee"]
-    assert info["name"] == "round_trip" and info["elements"] > 3000
-    assert Path(info["files"]["h5"]).exists()
+    f.write_text(f'[study]\nname = "s"\nreference = "normal"\nout = "out"\n'
+                 f'[[subjects]]\nname = "p"\nknee = "{RECIPE}"\n'
+                 f'[[subjects.trials]]\nname = "normal"\nloads = "{LOADS}"\n'
+                 f'[[subjects]]\nname = "s"\nknee = "{spec}"\n'
+                 f'[[subjects.trials]]\nname = "normal"\nloads = "{LOADS}"\n'
+                 '[options]\nfe = false\n')
+    summary = run_study(load_study(f), progress=lambda s: None)
+    kp, ks = summary["subjects"]["p"]["knee"], summary["subjects"]["s"]["knee"]
+    assert ks["name"] == "round_trip" and ks["elements"] > 3000
+    assert Path(ks["files"]["h5"]).exists()
+    shift = parametric.frames["femur"][0]
+    for side in ("medial", "lateral"):
+        d = np.asarray(ks["contact_points"][side]) + shift - np.asarray(kp["contact_points"][side])
+        assert np.abs(d).max() < 0.5, side
+    fs = summary["subjects"]["s"]["trials"]["normal"]["medial_force_loads"]["peak_N"]
+    fp = summary["subjects"]["p"]["trials"]["normal"]["medial_force_loads"]["peak_N"]
+    assert fs == pytest.approx(fp, rel=0.02)
 
 
 def test_mesh_and_export_commands_take_an_stl_knee(spec, tmp_path, capsys):
     """`msfe mesh --from-stl` writes the knee with its landmarks when the spec has [knee];
-    `msfe export` writes its Abaqus deck with the seven ligaments and seven contact pairs."""
+    `msfe export` writes its Abaqus deck with the seven ligaments and seven contact pairs,
+    and its CalculiX deck with each meniscus's hoop orthotropy about its own axis."""
     import h5py
 
     from msfe.cli import main
@@ -256,9 +270,21 @@ def test_mesh_and_export_commands_take_an_stl_knee(spec, tmp_path, capsys):
     for lig in ("ACL", "PCL", "MCL", "LCL", "MPFL", "LPFL", "patellar_tendon"):
         assert f"ELSET=SPR_ligaments_{lig}\n" in text
     assert text.count("*CONTACT PAIR") == 7
-    # the CalculiX flavour's cylindrical orientation of the meniscus needs a hoop about a
-    # vertical axis; the STL route's hoop lies in each meniscus's fitted plane (here tilted
-    # up to 10 deg): refused, with the reason
+    # the CalculiX flavour's hoop-orthotropic menisci: the cylindrical orientation's axis is
+    # the normal of each meniscus's fitted plane (the STL route's strip lies in it; tilted
+    # ~5-10 deg here by the plateau's slope), found again from the circumferential field
+    from msfe.knee.stl import build_from_spec
+    from msfe.knee.stl_knee import knee_from_spec
+
     assert main(["export", str(spec), "--loads", str(LOADS), "--format", "abaqus",
-                 "--flavour", "calculix", "--out", str(tmp_path / "c.inp")]) == 1
-    assert "not a hoop about one vertical axis" in capsys.readouterr().out
+                 "--flavour", "calculix", "--out", str(tmp_path / "c.inp")]) == 0
+    lines = (tmp_path / "c.inp").read_text().splitlines()
+    R_tib = knee_from_spec(spec).frames["tibial_fea_in_geometry"][1]
+    parts = build_from_spec(spec).parts
+    for side in ("medial", "lateral"):
+        i = lines.index(f"*ORIENTATION, NAME=HOOP_meniscus_{side}, SYSTEM=CYLINDRICAL")
+        ab = np.array([float(v) for v in lines[i + 1].split(",")])
+        d = ab[3:] - ab[:3]
+        n = R_tib.T @ parts[f"meniscus_{side}"].projection.n
+        assert abs(abs(d @ n) - 1.0) < 1e-9, side
+        assert np.degrees(np.arccos(abs(n[1]))) > 2.0  # tilted: not the vertical axis

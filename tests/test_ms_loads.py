@@ -125,8 +125,11 @@ def test_patella_from_quadriceps(gait2392):
 def test_default_loads_bundled_match_regeneration(gait2392):
     lh, _, _ = gait2392
     ref = LoadHistory.from_hdf5(DEFAULT_LOADS)
+    # the bundled file was made with other numpy/scipy builds: regenerated with numpy 2.4.6 /
+    # scipy 1.17.1 it differs by up to 1.3e-10 relative (7.9e-9 N), so 1e-9 (a wrong
+    # regeneration differs by whole newtons)
     for k in ("time", "F_femur", "M_femur", "F_patella", "M_patella", "flexion", "stance"):
-        np.testing.assert_allclose(getattr(ref, k), getattr(lh, k), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(getattr(ref, k), getattr(lh, k), rtol=1e-9, atol=1e-6)
     csv = LoadHistory.from_csv(Path(DEFAULT_LOADS).with_suffix(".csv"))
     np.testing.assert_array_equal(csv.F_femur, ref.F_femur)
 
@@ -153,7 +156,7 @@ def test_cli_loads_make_and_plot(tmp_path, capsys):
     assert main(["loads", "make", "-o", str(out)]) == 0
     regenerated = LoadHistory.from_hdf5(out)
     bundled = LoadHistory.from_hdf5(DEFAULT_LOADS)
-    np.testing.assert_allclose(regenerated.F_femur, bundled.F_femur, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(regenerated.F_femur, bundled.F_femur, rtol=1e-9, atol=1e-6)
     assert main(["loads", "plot", str(out.with_suffix(".csv")), "-o", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 10_000
     assert "BW" in capsys.readouterr().out

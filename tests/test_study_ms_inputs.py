@@ -90,7 +90,7 @@ def test_ms_trial_makes_its_loads_and_runs_like_a_file_trial(tmp_path, direct):
     # the bundled default_loads.h5 was made from the same OpenSim outputs (msfe loads make),
     # so the file trial and the MS trial agree (to the float noise of its regeneration)
     n = s["trials"]["normal"]
-    assert t["peak_axial_BW"] == pytest.approx(n["peak_axial_BW"], rel=1e-12)
+    assert t["peak_axial_BW"] == pytest.approx(n["peak_axial_BW"], rel=1e-9)
     mf, mf_ref = t["medial_force_loads"], n["medial_force_loads"]
     assert mf["peak_N"] == pytest.approx(mf_ref["peak_N"], rel=1e-9)
     assert mf["impulse_Ns"] == pytest.approx(mf_ref["impulse_Ns"], rel=1e-9)

@@ -268,10 +268,10 @@ def _materials(d: _Deck):
             d.w("*DENSITY", num(CCX_DENSITY))
         section = f"*SOLID SECTION, ELSET={d.names('elset', f'BLOCK_{b.name}')}, MATERIAL={mat}"
         if orient is not None:
-            name, C = orient
-            # cylindrical: a and b on the axis (here vertical through C); 1 radial, 2 hoop
+            name, (C, a) = orient
+            # cylindrical: points a and b on the axis (C, C + a); 1 radial, 2 hoop, 3 axial
             d.w(f"*ORIENTATION, NAME={name}, SYSTEM=CYLINDRICAL",
-                ", ".join(num(v) for v in (*C, C[0], C[1] + 1.0, C[2])))
+                ", ".join(num(v) for v in (*C, *(C + a))))
             section += f", ORIENTATION={name}"
         d.w(section)
 
@@ -345,11 +345,15 @@ def wilson_small_strain(b, p: dict, depth: float | None = None, target: str = ""
     return 2.0 * G * (1.0 + nu), nu, text
 
 
-def hoop_axis(d: _Deck, b) -> np.ndarray:
-    """Point (3,) on the vertical axis (global y) about which the block's circumferential
-    field turns: the least-squares centre C of (X_e - C) . c_e = 0 over its elements (a
-    hoop direction is normal to the radius). Refused when the field is missing or is not a
-    hoop about one vertical axis."""
+def hoop_axis(d: _Deck, b) -> tuple[np.ndarray, np.ndarray]:
+    """Point C (3,) and unit direction a (3,) of the axis about which the block's
+    circumferential field turns. a: the direction the element hoop vectors c_e are most
+    nearly normal to (least eigenvector of sum c_e c_e^T; global y exactly when the field
+    has no y part, as the parametric menisci's; a segmented meniscus's hoop lies in its
+    fitted plane, which the plateau's slope tilts); C: the least-squares point, in the
+    plane through the origin normal to a, of (X_e - C) . c_e = 0 over the elements (a hoop
+    direction is normal to the radius). Refused when the field is missing or is not a hoop
+    about one axis."""
     mesh = d.m.mesh
     c = mesh.node_fields.get("circumferential")
     if c is None:
@@ -359,45 +363,58 @@ def hoop_axis(d: _Deck, b) -> np.ndarray:
     X = mesh.nodes[mesh.elements[e]].mean(axis=1)
     cv = np.asarray(c).reshape(mesh.n_nodes, 3)[mesh.elements[e]].mean(axis=1)
     cv /= np.linalg.norm(cv, axis=1, keepdims=True)
-    A = cv[:, [0, 2]]
-    rhs = np.einsum("ij,ij->i", cv[:, [0, 2]], X[:, [0, 2]])
-    cxz, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    C = np.array([cxz[0], 0.0, cxz[1]])
+    y = np.array([0.0, 1.0, 0.0])
+    if np.abs(cv[:, 1]).max() < 1e-9:
+        a = y
+    else:
+        a = np.linalg.eigh(cv.T @ cv)[1][:, 0]
+        a = a if a @ y >= 0 else -a
+    e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    A = np.column_stack([cv @ e1, cv @ e2])
+    rhs = np.einsum("ij,ij->i", cv, X)
+    uv, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    C = uv[0] * e1 + uv[1] * e2
+    if a is y:
+        C[1] = 0.0
     r = X - C
-    r[:, 1] = 0.0
+    r -= np.outer(r @ a, a)
     r /= np.linalg.norm(r, axis=1, keepdims=True)
-    hoop = np.cross(np.array([0.0, 1.0, 0.0]), r)
+    hoop = np.cross(a, r)
     off = np.abs(np.einsum("ij,ij->i", hoop, cv))
-    if off.min() < 0.98 or np.abs(cv[:, 1]).max() > 0.05:
+    if off.min() < 0.98 or np.abs(cv @ a).max() > 0.05:
         raise ExportError(f"block {b.name!r}: its circumferential field is not a hoop about one "
-                          f"vertical axis (worst alignment {off.min():.3f}); the CalculiX "
-                          "orthotropic meniscus needs one")
-    return C
+                          f"axis (worst alignment {off.min():.3f}, largest axial part "
+                          f"{np.abs(cv @ a).max():.3f}); the CalculiX orthotropic meniscus "
+                          "needs one")
+    return C, a
 
 
 def _hoop_orthotropic(d: _Deck, b, p) -> tuple[str, np.ndarray]:
     """An elastic-fibril FRPVE meniscus (E_eps = 0) for CalculiX: linear transversely
     isotropic about the hoop direction in a cylindrical *ORIENTATION about the meniscus's
-    vertical axis (1 radial, 2 hoop, 3 axial): E1 = E3 = E_m, E2 = E_m + E0 (the fibril adds
+    axis (hoop_axis; 1 radial, 2 hoop, 3 axial): E1 = E3 = E_m, E2 = E_m + E0 (the fibril adds
     E0 along the hoop in small strain: rho D E0 with rho = D = 1 and no secondary fibrils),
     nu13 = nu21 = nu23 = nu_m, G = E_m / (2 (1 + nu_m)). Returns the orientation's name and
-    a point on its axis."""
+    its axis (point, direction)."""
     Em, nu, E0 = float(p["E_m"]), float(p["nu_m"]), float(p["E0"])
     E2 = Em + E0
     nu12 = nu * Em / E2  # nu_12 / E_1 = nu_21 / E_2 with nu_21 = nu_m (hoop load, radial contraction)
     G = Em / (2 * (1 + nu))
-    C = hoop_axis(d, b)
+    C, a = hoop_axis(d, b)
     name = d.names("orientation", f"HOOP_{b.name}")
     d.w("*ELASTIC, TYPE=ENGINEERING CONSTANTS",
         ", ".join(num(v) for v in (Em, E2, Em, nu12, nu, nu, G, G)),
         num(G))
     d.rep.approx(f"block {b.name!r}: FRPVE meniscus with elastic fibrils (E_eps = 0) written "
                  f"for CalculiX as linear transversely isotropic about the hoop (cylindrical "
-                 f"orientation about x = {C[0]:.2f}, z = {C[2]:.2f} mm): E_radial = E_axial = "
+                 f"orientation about the axis through ({C[0]:.2f}, {C[1]:.2f}, {C[2]:.2f}) mm "
+                 f"along ({a[0]:.3f}, {a[1]:.3f}, {a[2]:.3f})): E_radial = E_axial = "
                  f"{Em:g} MPa, E_hoop = E_m + E0 = {E2:g} MPa; the fibril's tension-only switch "
                  "and large-strain form are linearised (hoop compression is as stiff as "
                  "tension)")
-    return name, C
+    return name, (C, a)
 
 
 def _frpve(d: _Deck, b):
