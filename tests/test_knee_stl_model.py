@@ -28,58 +28,22 @@ def _scan(p):
     return RS @ np.asarray(p, float) + TS
 
 
-def _vec(v):
-    return "[" + ", ".join(f"{x:.9f}" for x in np.ravel(v)) + "]"
-
-
 def write_round_trip(out: Path, knee_table: bool = True) -> Path:
-    """The coarse parametric knee (recipe start pose, 5 deg) as STL surfaces + spec."""
+    """The coarse parametric knee (recipe start pose, 5 deg) as STL surfaces + spec in the
+    scan frame; without its [knee] table if asked."""
+    import tomllib
+
     import trimesh
 
-    from msfe.fe import hex8
-    from msfe.fe.mesh import boundary_faces
-    from msfe.knee.build import PARTS, build_knee
-    from msfe.knee.recipe import load_recipe
+    from msfe.knee.stl_knee import write_stl_spec
 
-    rec = load_recipe(RECIPE)
-    k = build_knee(rec, reference=False)
-    out.mkdir(parents=True, exist_ok=True)
-    for part in PARTS:
-        el = k.mesh.elements[k.mesh.element_sets[part]]
-        bf = boundary_faces(el)
-        fn = el[bf[:, 0][:, None], hex8.FACES[bf[:, 1]]]
-        s = trimesh.Trimesh(k.mesh.nodes @ RS.T + TS, np.vstack([fn[:, [0, 1, 2]], fn[:, [0, 2, 3]]]))
-        s.remove_unreferenced_vertices()
-        assert s.is_watertight
-        s.export(str(out / f"{part}.stl"))
-    t, R = k.frames["femur"]  # the landmarks move with the femur to its start pose
-    up, ant = RS @ np.array([0.0, 1.0, 0.0]), RS @ np.array([0.0, 0.0, 1.0])
-    L = ["[stl]", 'units = "mm"', "element_size = 2.6", "layers = 3", "t_min = 0.5",
-         f"articular_direction = {_vec(up)}", f"split_line = {_vec(ant)}", ""]
-    for part in PARTS:
-        L += [f"[stl.parts.{part}]", f'surface = "{part}.stl"']
-        if part == "femoral_cartilage":
-            L += ['projection = "cylinder"', "element_size = 3.4"]
-        elif part == "patellar_cartilage":
-            L += [f"articular_direction = {_vec(-ant)}", f"split_line = {_vec(up)}"]
-        elif part.startswith("meniscus"):
-            L += ["element_size = 1.0", "layers = 2"]
-        L.append("")
-    L.append("[frames]")
-    L += [f"{n} = {_vec(_scan(R @ np.asarray(rec[f'frames.{n}'], float) + t))}"
-          for n in ("medial_epicondyle", "lateral_epicondyle", "hip_centre")]
-    if knee_table:
-        L += ["", "[knee]", 'name = "round_trip"', "flexion_deg = 5.0", "gap = 0.3",
-              f"quadriceps_insertion = {_vec(_scan(k.load_points['patella']))}", ""]
-        for n, ends in k.ligaments.items():
-            L.append(f"[knee.ligaments.{n}]")
-            L += [f"{b} = {_vec(_scan(p))}" for b, p in ends.items()]
-        for m in ("meniscus_medial", "meniscus_lateral"):
-            L.append(f"[knee.meniscal_horns.{m}]")
-            L += [f"{w} = {_vec(_scan(k.meniscal_horns[f'{m}_horn_{w}']['tibia']))}"
-                  for w in ("anterior", "posterior")]
-    spec = out / "knee_stl.toml"
-    spec.write_text("\n".join(L) + "\n")
+    spec = write_stl_spec(RECIPE, out, transform=(RS, TS))
+    for p in out.glob("*.stl"):
+        assert trimesh.load(str(p), force="mesh").is_watertight, p
+    if not knee_table:
+        text = spec.read_text()
+        spec.write_text(text[:text.index("[knee]")])
+        assert "knee" not in tomllib.loads(spec.read_text())
     return spec
 
 
@@ -238,7 +202,7 @@ def test_a_cohort_takes_an_stl_knee_subject(tmp_path, parametric):
                  '[options]\nfe = false\n')
     summary = run_study(load_study(f), progress=lambda s: None)
     kp, ks = summary["subjects"]["p"]["knee"], summary["subjects"]["s"]["knee"]
-    assert ks["name"] == "round_trip" and ks["elements"] > 3000
+    assert ks["name"] == "default_knee_coarse_stl" and ks["elements"] > 3000
     assert Path(ks["files"]["h5"]).exists()
     shift = parametric.frames["femur"][0]
     for side in ("medial", "lateral"):
@@ -250,15 +214,21 @@ def test_a_cohort_takes_an_stl_knee_subject(tmp_path, parametric):
 
 
 def test_mesh_and_export_commands_take_an_stl_knee(spec, tmp_path, capsys):
-    """`msfe mesh --from-stl` writes the knee with its landmarks when the spec has [knee];
+    """`msfe mesh RECIPE --stl` writes the parts and a complete spec (in the knee's own
+    frame), `msfe mesh --from-stl` the knee with its landmarks when the spec has [knee];
     `msfe export` writes its Abaqus deck with the seven ligaments and seven contact pairs,
     and its CalculiX deck with each meniscus's hoop orthotropy about its own axis."""
     import h5py
 
     from msfe.cli import main
 
-    assert main(["mesh", "--from-stl", str(spec), "--out", str(tmp_path / "m")]) == 0
-    assert "knee model round_trip ([knee] table)" in capsys.readouterr().out
+    assert main(["mesh", str(RECIPE), "--out", str(tmp_path / "r"), "--stl"]) == 0
+    assert (tmp_path / "r" / "stl" / "knee_stl.toml").exists()
+    assert len(list((tmp_path / "r" / "stl").glob("*.stl"))) == 6
+    assert main(["mesh", "--out", str(tmp_path / "x"), "--stl", "--from-stl", str(spec)]) == 2
+    assert main(["mesh", "--from-stl", str(tmp_path / "r" / "stl" / "knee_stl.toml"),
+                 "--out", str(tmp_path / "m")]) == 0
+    assert "knee model default_knee_coarse_stl ([knee] table)" in capsys.readouterr().out
     with h5py.File(tmp_path / "m" / "knee.h5") as f:
         assert sorted(f["knee/ligaments"]) == ["ACL", "LCL", "LPFL", "MCL", "MPFL", "PCL",
                                                "patellar_tendon"]

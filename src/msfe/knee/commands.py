@@ -12,6 +12,9 @@ def register(sub):
     p.add_argument("recipe", nargs="?", help="knee recipe TOML or its folder (fe_models/<name>)")
     p.add_argument("--from-stl", metavar="SPEC", help="STL spec TOML listing the part surfaces")
     p.add_argument("--out", required=True, help="output folder for knee.h5 and knee.vtu")
+    p.add_argument("--stl", action="store_true",
+                   help="with a RECIPE: also write its parts as STL surfaces and a complete "
+                        "STL spec (OUT/stl/knee_stl.toml), a template for a subject's own")
     p.set_defaults(func=run)
 
 
@@ -24,6 +27,9 @@ def run(args) -> int:
 
     if bool(args.recipe) == bool(args.from_stl):
         print("msfe mesh: give either a RECIPE or --from-stl SPEC (not both)")
+        return 2
+    if args.stl and not args.recipe:
+        print("msfe mesh: --stl writes a RECIPE's parts as STL; it needs a RECIPE")
         return 2
     t0 = time.perf_counter()
     try:
@@ -61,6 +67,14 @@ def _recipe(args, t0) -> int:
     print(f"start pose: flexion {model.pose['flexion_deg']} deg, gap {model.pose['gap']} mm, "
           f"femur moved {model.pose['femur_dy']:.3f} mm along y")
     print(f"wrote {paths['h5']} and {paths['vtu']}")
+    if args.stl:
+        from pathlib import Path
+
+        from msfe.knee.stl_knee import write_stl_spec
+
+        spec = write_stl_spec(args.recipe, Path(args.out) / "stl")
+        print(f"wrote the parts as STL and the spec {spec} (msfe mesh --from-stl {spec} "
+              "meshes them again; a study takes it as its knee)")
     return 0
 
 

@@ -273,3 +273,77 @@ def knee_from_spec(path, flexion_deg: float | None = None, stl_model=None) -> Kn
         load_points=load_points, reference={}, quality=quality,
         thickness={n_: dict(p.thickness) for n_, p in sm.parts.items()},
     )
+
+
+def write_stl_spec(recipe, out_dir, transform=None, element_size: float = 2.6,
+                   femur_element_size: float = 3.4, meniscus_element_size: float = 1.0,
+                   layers: int = 3, meniscus_layers: int = 2) -> Path:
+    """A parametric knee (recipe file or dict, at its start pose) as an STL spec: the six
+    parts as closed STL surfaces (mm) and OUT/knee_stl.toml with [frames] (the recipe's
+    landmarks carried with the femur to its start pose) and [knee] (ligament ends, horn
+    attachments, quadriceps insertion). A template for a subject's own spec, and the
+    round trip that checks the STL route (tests/test_knee_stl_model.py). transform: a rigid
+    motion (R (3, 3), t (3,)) applied to every surface and point (a made-up scan frame).
+    The default sizes make a coarse knee (~5k hex8): the menisci need ~1 mm facets for
+    the strip grid to hold 95 % of their volume."""
+    import trimesh
+
+    from msfe.fe import hex8
+    from msfe.fe.mesh import boundary_faces
+    from msfe.knee.build import build_knee
+    from msfe.knee.recipe import load_recipe
+
+    rec = load_recipe(recipe) if not isinstance(recipe, dict) else dict(recipe)
+    k = build_knee(rec, reference=False)
+    R_s, t_s = (np.eye(3), np.zeros(3)) if transform is None else \
+        (np.asarray(transform[0], float), np.asarray(transform[1], float))
+
+    def scan(p):
+        return R_s @ np.asarray(p, float) + t_s
+
+    def vec(v):
+        return "[" + ", ".join(f"{x:.9f}" for x in np.ravel(v)) + "]"
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for part in PARTS:
+        el = k.mesh.elements[k.mesh.element_sets[part]]
+        bf = boundary_faces(el)
+        fn = el[bf[:, 0][:, None], hex8.FACES[bf[:, 1]]]
+        s = trimesh.Trimesh(k.mesh.nodes @ R_s.T + t_s,
+                            np.vstack([fn[:, [0, 1, 2]], fn[:, [0, 2, 3]]]), process=False)
+        s.remove_unreferenced_vertices()
+        s.export(str(out / f"{part}.stl"))
+    t, R = k.frames["femur"]  # the femoral landmarks move with the femur to its start pose
+    up, ant = R_s @ np.array([0.0, 1.0, 0.0]), R_s @ np.array([0.0, 0.0, 1.0])
+    L = [f"# msfe STL spec written by msfe.knee.stl_knee.write_stl_spec from the recipe "
+         f"{rec['model.name']!r}", "[stl]", 'units = "mm"', f"element_size = {element_size}",
+         f"layers = {layers}", "t_min = 0.5", f"articular_direction = {vec(up)}",
+         f"split_line = {vec(ant)}", ""]
+    for part in PARTS:
+        L += [f"[stl.parts.{part}]", f'surface = "{part}.stl"']
+        if part == "femoral_cartilage":
+            L += ['projection = "cylinder"', f"element_size = {femur_element_size}"]
+        elif part == "patellar_cartilage":
+            L += [f"articular_direction = {vec(-ant)}", f"split_line = {vec(up)}"]
+        elif part.startswith("meniscus"):
+            L += [f"element_size = {meniscus_element_size}", f"layers = {meniscus_layers}"]
+        L.append("")
+    L.append("[frames]  # mm, in the surfaces' frame")
+    L += [f"{n} = {vec(scan(R @ np.asarray(rec[f'frames.{n}'], float) + t))}"
+          for n in ("medial_epicondyle", "lateral_epicondyle", "hip_centre")]
+    L += ["", "[knee]", f'name = "{rec["model.name"]}_stl"',
+          f"flexion_deg = {float(k.pose['flexion_deg'])}", f"gap = {float(k.pose['gap'])}"]
+    if "patella" in k.load_points:
+        L.append(f"quadriceps_insertion = {vec(scan(k.load_points['patella']))}")
+    L.append("")
+    for n, ends in k.ligaments.items():
+        L.append(f"[knee.ligaments.{n}]")
+        L += [f"{b} = {vec(scan(p))}" for b, p in ends.items()]
+    for m in ("meniscus_medial", "meniscus_lateral"):
+        L.append(f"[knee.meniscal_horns.{m}]")
+        L += [f"{w} = {vec(scan(k.meniscal_horns[f'{m}_horn_{w}']['tibia']))}"
+              for w in ("anterior", "posterior")]
+    spec = out / "knee_stl.toml"
+    spec.write_text("\n".join(L) + "\n")
+    return spec
