@@ -122,10 +122,9 @@ def _stl(args, t0) -> int:
 
 
 def _has_knee_table(path) -> bool:
-    import tomllib
-    from pathlib import Path
+    from msfe.knee.stl import read_spec
 
-    return "knee" in tomllib.loads(Path(path).read_text())
+    return "knee" in read_spec(path)
 
 
 def _quality(q, indent=""):

@@ -639,6 +639,19 @@ _PART_KEYS = {"surface", "bone", "thickness", "articular_direction", "projection
               "split_line"}
 
 
+def read_spec(path) -> dict:
+    """The TOML of an STL spec, or StlError naming the file."""
+    import tomllib
+
+    path = Path(path)
+    if not path.exists():
+        raise StlError(f"{path}: no such STL spec file")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise StlError(f"{path}: not valid TOML ({exc})") from exc
+
+
 @dataclass
 class StlModel:
     mesh: Mesh  # all parts, in the tibial FEA frame when the spec gives [frames]
@@ -654,15 +667,8 @@ def build_from_spec(path) -> StlModel:
     the combined mesh into the tibial FEA frame (DESIGN.md section 4) and gives the default
     cylinder axis (through the epicondyles) for femoral parts.
     """
-    import tomllib
-
     path = Path(path)
-    if not path.exists():
-        raise StlError(f"{path}: no such STL spec file")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise StlError(f"{path}: not valid TOML ({exc})") from exc
+    spec = read_spec(path)
     if "stl" not in spec or "parts" not in spec["stl"] or not spec["stl"]["parts"]:
         raise StlError(f"{path}: needs a [stl] table with [stl.parts.<name>] entries")
     g = spec["stl"]

@@ -40,7 +40,7 @@ import numpy as np
 from msfe.fe.mesh import check_quality
 from msfe.knee.build import MENISCUS_GAP, PARTS, KneeModel
 from msfe.knee.geometry import flexion_angle, rot_x
-from msfe.knee.stl import StlError, build_from_spec
+from msfe.knee.stl import StlError, build_from_spec, read_spec
 
 DEFAULT_GAP = 0.3  # mm, as the bundled recipes' pose.gap
 HORN_RADIUS = 3.0  # mm
@@ -154,12 +154,7 @@ def knee_from_spec(path, flexion_deg: float | None = None, stl_model=None) -> Kn
     and patella at flexion_deg (None: the imaged pose's flexion). stl_model: the spec's
     parts already meshed by msfe.knee.stl.build_from_spec (its mesh is moved in place)."""
     path = Path(path)
-    if not path.exists():
-        raise StlError(f"{path}: no such STL spec file")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise StlError(f"{path}: not valid TOML ({exc})") from exc
+    spec = read_spec(path)
     check_knee_table(path, spec)
     k = spec["knee"]
     sm = stl_model if stl_model is not None else build_from_spec(path)  # in the femoral FEA frame
