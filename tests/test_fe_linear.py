@@ -40,6 +40,34 @@ def test_changing_patterns_solve_exactly_with_few_analyses(symmetric):
     lin.release()
 
 
+def test_trim_drops_a_grown_union_at_an_increment_start():
+    """Three coupling patterns grow the union; after trim_pattern the next matrix is
+    analysed on its own pattern (a contact patch that moved on leaves no fill behind),
+    solved exactly; a union within TRIM_GROWTH of the matrix is kept."""
+    from msfe.fe.linear import TRIM_GROWTH
+
+    rng = np.random.default_rng(1)
+    n = 4000
+    pool = [(rng.integers(0, n, 600), rng.integers(0, n, 600)) for _ in range(3)]
+    lin = LinearSolver("pardiso", symmetric=False, threads=1)
+    for k in range(3):
+        lin.solve(_matrix(n, pool[k], rng, False), rng.standard_normal(n))
+    grown = lin._pardiso._U.nnz
+    K = _matrix(n, pool[0], rng, False)
+    A = sp.csr_matrix(K)
+    A.sum_duplicates()
+    assert grown > (1 + TRIM_GROWTH) * A.nnz
+    lin.trim_pattern()
+    b = rng.standard_normal(n)
+    x = lin.solve(K, b)
+    assert np.linalg.norm(K @ x - b) < 1e-10 * np.linalg.norm(b)
+    assert lin._pardiso._U.nnz == A.nnz and lin._pardiso.analyses == 4
+    lin.trim_pattern()  # the union is now the matrix's own: kept, no new analysis
+    lin.solve(_matrix(n, pool[0], rng, False), b)
+    assert lin._pardiso.analyses == 4
+    lin.release()
+
+
 def test_scatter_into_a_larger_pattern():
     A = sp.csr_matrix(np.array([[1.0, 0, 2.0], [0, 3.0, 0], [4.0, 0, 0]]))
     U = sp.csr_matrix(np.array([[1.0, 1.0, 1.0], [0, 1.0, 1.0], [1.0, 0, 1.0]]))

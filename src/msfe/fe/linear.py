@@ -77,6 +77,13 @@ except ImportError:  # numba is a core dependency; the plain loop keeps this imp
     _scatter = _scatter_py
 
 
+# the union of the contact couplings seen grows as the contact patches travel over the
+# stance (coarse knee: 16 % more entries than any one tangent by the end, and each
+# factorisation 50 % slower, 0.095 -> 0.142 s); at an increment's start the union is
+# dropped once it holds this much more than the matrix in hand
+TRIM_GROWTH = 0.05
+
+
 class _Pardiso:
     def __init__(self, symmetric: bool, threads: int, matching: bool = True):
         from pypardiso import PyPardisoSolver
@@ -107,6 +114,7 @@ class _Pardiso:
         self._U = None  # the pattern analysed: the union of every matrix's so far
         self._M = None  # the last matrix factorised (for resolve)
         self.analyses = 0
+        self._trim = False  # the next solve may start the union again (trim_pattern)
 
     def _analyse(self, M: sp.csr_matrix):
         self.s._check_A(M)
@@ -119,6 +127,9 @@ class _Pardiso:
         A.sum_duplicates()
         A.sort_indices()
         U = self._U
+        if self._trim and U is not None and U.nnz > (1.0 + TRIM_GROWTH) * A.nnz:
+            U = self._U = None
+        self._trim = False
         data = None
         if U is not None and U.shape == A.shape:
             data = np.zeros(U.nnz)
@@ -147,6 +158,11 @@ class _Pardiso:
                 self.s.set_phase(23)
                 x = self.s._call_pardiso(M, rhs)
         return x
+
+    def trim_pattern(self):
+        """Let the next solve re-analyse on its own matrix's pattern if the union has grown
+        by more than TRIM_GROWTH over it (called at the start of an increment)."""
+        self._trim = True
 
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the last factorisation (phase 33): a modified-Newton step."""
@@ -196,6 +212,11 @@ class LinearSolver:
                 "(unconstrained rigid-body motion or a block with no pressure boundary?)"
             )
         return x
+
+    def trim_pattern(self):
+        """At an increment's start: the next Pardiso solve may drop the pattern union."""
+        if self._pardiso is not None:
+            self._pardiso.trim_pattern()
 
     def resolve(self, b: np.ndarray) -> np.ndarray | None:
         """x for the last factorised matrix and a new right-hand side (Pardiso only; None

@@ -403,6 +403,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 dt_try = min(dt, step.t_end - t)
                 if step.t_end - (t + dt_try) < 1e-3 * dt_try:
                     dt_try = step.t_end - t
+                lin.trim_pattern()
                 guess = None
                 if opt.extrapolate and x_prev is not None:
                     guess = x + (x - x_prev) * (dt_try / dt_prev)
