@@ -215,7 +215,7 @@ def knee_from_spec(path, flexion_deg: float | None = None, stl_model=None) -> Kn
                 ends[b] = ends[b] + t
     if "patella" in load_points:
         load_points["patella"] = load_points["patella"] + t
-    # sets the FE model and the post-processing name
+    # the sets that knee_model and the post-processing look up by name
     ns["tibial_bone"] = np.concatenate([ns["tibial_bone_medial"], ns["tibial_bone_lateral"]])
     for side in ("medial", "lateral"):
         ns[f"tibia_{side}"] = ns[f"tibial_cartilage_{side}"]
