@@ -375,9 +375,7 @@ def hoop_axis(d: _Deck, b) -> tuple[np.ndarray, np.ndarray]:
     A = np.column_stack([cv @ e1, cv @ e2])
     rhs = np.einsum("ij,ij->i", cv, X)
     uv, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    C = uv[0] * e1 + uv[1] * e2
-    if a is y:
-        C[1] = 0.0
+    C = uv[0] * e1 + uv[1] * e2  # for a = y, e1 and e2 have no y part: C on y = 0
     r = X - C
     r -= np.outer(r @ a, a)
     r /= np.linalg.norm(r, axis=1, keepdims=True)
