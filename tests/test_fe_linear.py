@@ -208,3 +208,64 @@ def test_krylov_mode_reuses_the_factorisation(monkeypatch, symmetric):
     assert st["krylov_fails"] == 2 and st["factorisations"] == 4
     assert not lin._pardiso.krylov
     lin.release()
+
+
+def _laplacian_1d(n):
+    """[-1, 2, -1]: condition number ~ 4 n^2 / pi^2 (6.5e6 at n = 4000, 4e9 at 1e5)."""
+    return sp.csr_matrix(sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]))
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_mixed_precision_refines_to_the_float64_accuracy(monkeypatch, symmetric):
+    """On a matrix of condition ~1e7 the float32 factorisation's solution is refined in
+    float64 to MIXED_RTOL (at least one refinement step), the x of a float64 solve; a
+    modified-Newton resolve is refined too. Below MIXED_MIN_DOF the solver stays in
+    float64."""
+    import msfe.fe.linear as L
+
+    n = 4000
+    rng = np.random.default_rng(5)
+    K = _laplacian_1d(n) + _matrix(n, (rng.integers(0, n, 50), rng.integers(0, n, 50)), rng,
+                                   symmetric) * 1e-3
+    b = rng.standard_normal(n)
+    x64 = LinearSolver("pardiso", symmetric=symmetric, threads=1).solve(K, b)
+    small = LinearSolver("pardiso", symmetric=symmetric, threads=1, mixed=True)
+    small.solve(K, b)
+    assert small.stats()["mixed"] is False  # n < MIXED_MIN_DOF
+    monkeypatch.setattr(L, "MIXED_MIN_DOF", 0)
+    lin = LinearSolver("pardiso", symmetric=symmetric, threads=1, mixed=True)
+    x = lin.solve(K, b)
+    st = lin.stats()
+    assert st["mixed"] is True and st["mixed_fallbacks"] == 0 and st["refinements"] >= 1
+    assert np.linalg.norm(K @ x - b) <= L.MIXED_RTOL * np.linalg.norm(b)
+    assert np.linalg.norm(x - x64) < 1e-6 * np.linalg.norm(x64)
+    b2 = rng.standard_normal(n)
+    x2 = lin.resolve(b2)
+    assert np.linalg.norm(K @ x2 - b2) <= L.MIXED_RTOL * np.linalg.norm(b2)
+    lin.release()
+
+
+def test_mixed_precision_falls_back_to_float64(monkeypatch):
+    """A matrix of condition ~4e9 is beyond float32 (its refinement does not converge): it
+    is solved by a float64 factorisation, the next modified-Newton resolve uses that one,
+    and after MIXED_GIVE_UP fallbacks in a row the solver stays in float64."""
+    import msfe.fe.linear as L
+
+    monkeypatch.setattr(L, "MIXED_MIN_DOF", 0)
+    n = 100_000
+    K = _laplacian_1d(n)
+    rng = np.random.default_rng(6)
+    lin = LinearSolver("pardiso", symmetric=False, threads=1, mixed=True)
+    for k in range(L.MIXED_GIVE_UP):
+        b = rng.standard_normal(n)
+        x = lin.solve(K * (1.0 + 0.1 * k), b)
+        assert np.linalg.norm(K * (1.0 + 0.1 * k) @ x - b) < 1e-8 * np.linalg.norm(b)
+        if k == 0:
+            x2 = lin.resolve(b)
+            assert np.linalg.norm(K @ x2 - b) < 1e-8 * np.linalg.norm(b)
+    st = lin.stats()
+    assert st["mixed_fallbacks"] == L.MIXED_GIVE_UP and st["mixed"] is False
+    x = lin.solve(K, b)  # float64 from now on, on its own handle
+    assert np.linalg.norm(K @ x - b) < 1e-8 * np.linalg.norm(b)
+    assert lin.stats()["mixed_fallbacks"] == L.MIXED_GIVE_UP
+    lin.release()

@@ -12,6 +12,9 @@
   unsymmetric (mtype 11) otherwise. With krylov=True a tangent is first solved by GMRES
   preconditioned with the last factorisation (gmres_right), within a budget set by the
   measured cost of a factorisation; a failure factorises (docs/theory.md section 4).
+  With mixed=True a system of at least MIXED_MIN_DOF DOFs is factorised in float32 and
+  its solution refined in float64 (iterative refinement, then GMRES on the correction),
+  a matrix that float32 cannot factorise well solved in float64.
 - superlu: SciPy's SuperLU (always available; fine for small models only: measured here
   it did not finish a 122k-DOF u-p solve in 300 s).
 - amg: pyamg smoothed-aggregation preconditioned GMRES, for large solid-only models.
@@ -247,6 +250,20 @@ def gmres_right(matvec, precond, b: np.ndarray, rtol: float, maxit: int):
     return (x if rel <= rtol else None), k, rel
 
 
+# mixed precision (LinearSolver(mixed=True), Pardiso): the factorisation in float32 (iparm
+# 28) takes 0.5-0.6x the time and half the memory of the float64 one on a paper-sized
+# stance tangent (2.3 vs 3.8-4.9 s; factor 0.34 vs 0.68 GB), and three refinement steps
+# in float64 take |K x - b| / |b| from 1.6e-3 to 6e-11 (~0.1 s each)
+SOLVE_RTOL = 1e-8  # a solve with a reused reordering and matching: redone above this
+MIXED_RTOL = 1e-10  # |K x - b| / |b| the refinement reaches (the float64 solves' ~1e-12)
+REFINE_MAX = 8  # refinement steps at most before GMRES takes over
+MIXED_GIVE_UP = 3  # this many fallbacks to float64 in a row: float64 for the rest of the run
+# systems smaller than this are factorised in float64 even with mixed=True: on the coarse
+# knee (13k DOF, factorisation ~0.08 s, analyses at ~57 % of the solves) the refinement's
+# ~2 extra back-substitutions and products per solve cost more than float32 saves
+# (linear solves 0.123 -> 0.136 s each over the full stance)
+MIXED_MIN_DOF = 50_000
+
 # the union of the contact couplings seen grows as the contact patches travel over the
 # stance (coarse knee: 16 % more entries than any one tangent by the end, and each
 # factorisation 50 % slower, 0.095 -> 0.142 s); at an increment's start the union is
@@ -256,7 +273,7 @@ TRIM_GROWTH = 0.05
 
 class _Pardiso:
     def __init__(self, symmetric: bool, threads: int, matching: bool = True,
-                 krylov: bool = False):
+                 krylov: bool = False, mixed: bool = False):
         _mkl_rt_hint()
         from pypardiso import PyPardisoSolver
 
@@ -266,6 +283,7 @@ class _Pardiso:
         if name and os.path.exists(name):
             os.environ.setdefault("PYPARDISO_MKL_RT", name)
         self.symmetric = symmetric
+        self.threads, self.matching = threads, matching
         try:
             self.s.libmkl.MKL_Set_Num_Threads(ctypes.c_int(threads))
         except AttributeError:
@@ -282,6 +300,16 @@ class _Pardiso:
         # 0.046 s, paper-sized 1.15 -> 0.61 s), factorisation alike, residuals 2e-11 and
         # 1.5e-10 (benchmarks/bench_pardiso_options.py)
         self.s.set_iparm(13, 1 if matching else 0)
+        # mixed precision: factorise in float32 (iparm 28), refine in float64 (_refine)
+        self.mixed = mixed
+        if mixed:
+            self.s.set_iparm(28, 1)
+        self._data32 = None  # float32 values of the matrix factorised (mixed)
+        self._A = None  # the full matrix last factorised, for the refinement's residuals
+        self._fallback = None  # a double-precision solver for what float32 cannot factorise
+        self._last_fallback = False  # the last solve was the fallback's (resolve uses it)
+        self.refinements = self.mixed_fallbacks = 0
+        self._mixed_fails = 0
         self._U = None  # the pattern analysed: the union of every matrix's so far
         self._M = None  # the last matrix factorised (for resolve)
         self.analyses = 0
@@ -297,34 +325,89 @@ class _Pardiso:
     def _call(self, phase: int, M: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """pypardiso's call with the pattern's 1-based indices made once per analysis
         (pypardiso converts them at every call: ~20 ms per back-substitution of the
-        paper-sized knee)"""
+        paper-sized knee). In single precision the values, b and x are float32 (the
+        values of M as last factorised, self._data32)."""
         from pypardiso.pardiso_wrapper import PyPardisoError
 
         s = self.s
-        b = np.ascontiguousarray(b, dtype=np.float64)
+        single = self.mixed
+        dt = np.float32 if single else np.float64
+        data = self._data32 if single else M.data
+        b = np.ascontiguousarray(b, dtype=dt)
         x = np.zeros_like(b)
         err = ctypes.c_int32(0)
         i32 = ctypes.POINTER(ctypes.c_int32)
-        f64 = ctypes.POINTER(ctypes.c_double)
+        vp = ctypes.c_void_p
         s._mkl_pardiso(s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])),
                        ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(1)),
                        ctypes.byref(ctypes.c_int32(s.mtype)), ctypes.byref(ctypes.c_int32(phase)),
-                       ctypes.byref(ctypes.c_int32(M.shape[0])), M.data.ctypes.data_as(f64),
+                       ctypes.byref(ctypes.c_int32(M.shape[0])), data.ctypes.data_as(vp),
                        self._ia.ctypes.data_as(i32), self._ja.ctypes.data_as(i32),
                        s.perm.ctypes.data_as(i32),
                        ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
                        s.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(s.msglvl)),
-                       b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(err))
+                       b.ctypes.data_as(vp), x.ctypes.data_as(vp), ctypes.byref(err))
         if err.value != 0:
             raise PyPardisoError(err.value)
-        return x
+        return x.astype(np.float64) if single else x
 
     def _analyse(self, M: sp.csr_matrix):
         self.s._check_A(M)
         self._ia = (M.indptr + 1).astype(np.int32)
         self._ja = (M.indices + 1).astype(np.int32)
+        if self.mixed:
+            self._data32 = M.data.astype(np.float32)
         self._call(11, M, np.zeros((M.shape[0], 1)))
         self.analyses += 1
+
+    def _factor_solve(self, M: sp.csr_matrix, b: np.ndarray, check: bool):
+        """Factorise M and solve; None when the solution misses SOLVE_RTOL (checked in
+        double precision when `check`; always in mixed precision, by its refinement)."""
+        if self.mixed:
+            self._data32 = M.data.astype(np.float32)
+            self._call(22, M, np.zeros((M.shape[0], 1)))
+            self.factorisations += 1
+            return self._refine(b)
+        x = self._call(23, M, b)
+        self.factorisations += 1
+        if check:
+            nb = float(np.linalg.norm(b))
+            if nb > 0 and not np.linalg.norm(self._matvec(x) - b) <= SOLVE_RTOL * nb:
+                return None
+        return x
+
+    def _matvec(self, v: np.ndarray) -> np.ndarray:
+        A = self._A
+        return _csr_matvec(A.indptr, A.indices, A.data, v)
+
+    def _refine(self, b: np.ndarray):
+        """x for the float32 factorisation and b by iterative refinement in float64
+        (Wilkinson 1963; Higham 2002, ch. 12): x += solve(b - A x) while |b - A x| / |b|
+        falls by at least half a step, then GMRES on the correction preconditioned by the
+        same factorisation (Carson & Higham 2018); None if that misses MIXED_RTOL too."""
+        nb = float(np.linalg.norm(b))
+        if nb == 0.0:
+            return np.zeros_like(b, dtype=np.float64)
+        x = self._call(33, self._M, b)
+        r = b - self._matvec(x)
+        rel = float(np.linalg.norm(r)) / nb
+        for _ in range(REFINE_MAX):
+            if not np.isfinite(rel):
+                return None
+            if rel <= MIXED_RTOL:
+                return x
+            x1 = x + self._call(33, self._M, r)
+            self.refinements += 1
+            r1 = b - self._matvec(x1)
+            rel1 = float(np.linalg.norm(r1)) / nb
+            if not rel1 <= 0.5 * rel:
+                break
+            x, r, rel = x1, r1, rel1
+        if not np.isfinite(rel):
+            return None
+        d, _, _ = gmres_right(self._matvec, lambda v: self._call(33, self._M, v), r,
+                              MIXED_RTOL * nb / float(np.linalg.norm(r)), KRYLOV_MAX)
+        return None if d is None else x + d
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         if self.krylov and self._M is not None and not self._refresh and K.shape == self._M.shape:
@@ -369,7 +452,7 @@ class _Pardiso:
         return x
 
     def _direct(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
-        A = strip_eliminated(K)
+        A = A_full = strip_eliminated(K)
         if self.symmetric:
             A = sp.triu(A, format="csr")
             A.sort_indices()
@@ -392,18 +475,43 @@ class _Pardiso:
             data = np.zeros(U.nnz)
             _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
         M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
-        self._M = M
+        self._M, self._A = M, A_full
         if fresh:
             self._analyse(M)
-        x = self._call(23, M, b)
-        self.factorisations += 1
-        if not fresh:
-            nb = float(np.linalg.norm(b))
-            if nb > 0 and not np.linalg.norm(K @ x - b) <= 1e-8 * nb:
-                self._analyse(M)  # reordering / matching of older values: redo them
-                x = self._call(23, M, b)
-                self.factorisations += 1
+        x = self._factor_solve(M, b, check=not fresh)
+        if x is None and not fresh:
+            self._analyse(M)  # reordering / matching of older values: redo them
+            x = self._factor_solve(M, b, check=False)
+        if x is None:  # mixed precision only: float32 cannot factorise this matrix well
+            self.mixed_fallbacks += 1
+            self._mixed_fails += 1
+            if self._mixed_fails >= MIXED_GIVE_UP:  # the run's tangents stay that way
+                self._switch_to_double()
+                return self._direct(K, b)
+            if self._fallback is None:
+                self._fallback = _Pardiso(self.symmetric, self.threads, self.matching)
+            self._last_fallback = True
+            return self._fallback._direct(K, b)
+        self._mixed_fails = 0
+        if self._last_fallback:  # its factorisation is not needed any more
+            self._drop_fallback()
         return x
+
+    def _drop_fallback(self):
+        """Free the float64 fallback's memory (kept as an object for its counts)."""
+        if self._fallback is not None:
+            self._fallback.release()
+            self._fallback._U = None  # its next solve analyses afresh
+        self._last_fallback = False
+
+    def _switch_to_double(self):
+        """Go on in double precision: a fresh analysis on the next matrix."""
+        self.release()
+        self.s.pt[:] = 0
+        self.mixed = False
+        self.s.set_iparm(28, 0)
+        self._U = None
+        self._drop_fallback()
 
     def trim_pattern(self):
         """Let the next solve re-analyse on its own matrix's pattern if the union has grown
@@ -412,6 +520,11 @@ class _Pardiso:
 
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the last factorisation (phase 33): a modified-Newton step."""
+        if self._last_fallback:
+            return self._fallback.resolve(b)
+        if self.mixed:
+            x = self._refine(b)
+            return np.full(len(b), np.nan) if x is None else x
         return self._call(33, self._M, b)
 
     def release(self):
@@ -419,15 +532,20 @@ class _Pardiso:
             self.s.free_memory(everything=True)
         except Exception:
             pass
+        if self._fallback is not None:
+            self._fallback.release()
 
 
 class LinearSolver:
     def __init__(self, kind: str = "auto", symmetric: bool = False, threads: int | None = None,
-                 saddle_point: bool = True, krylov: bool = False):
+                 saddle_point: bool = True, krylov: bool = False, mixed: bool = False):
         """saddle_point: the system has a zero (pressure) diagonal block, so Pardiso needs
         its weighted matching; False for solid-only systems. krylov: Pardiso tries
-        GMRES preconditioned by its last factorisation before factorising (KRYLOV_*)."""
+        GMRES preconditioned by its last factorisation before factorising (KRYLOV_*).
+        mixed: Pardiso factorises in float32 and refines in float64 (MIXED_*), falling
+        back to float64 for a matrix the refinement cannot solve."""
         self.krylov = krylov
+        self.mixed = mixed
         self.threads = cap_threads(threads)
         self.symmetric = symmetric
         self.saddle_point = saddle_point
@@ -448,7 +566,7 @@ class LinearSolver:
         if kind == "pardiso":
             if self._pardiso is None:
                 self._pardiso = _Pardiso(self.symmetric, self.threads, self.saddle_point,
-                                         self.krylov)
+                                         self.krylov, self.mixed and K.shape[0] >= MIXED_MIN_DOF)
             x = self._pardiso.solve(K, b)
         elif kind == "superlu":
             x = spla.splu(K.tocsc(), permc_spec="COLAMD").solve(b)
@@ -475,14 +593,19 @@ class LinearSolver:
         return x if np.all(np.isfinite(x)) else None
 
     def stats(self) -> dict:
-        """Pardiso's counts: analyses, factorisations and the GMRES solves, iterations and
-        failed attempts of the krylov mode (empty for the other solvers)."""
+        """Pardiso's counts: analyses, factorisations (float64 fallbacks included), the
+        GMRES solves, iterations and failed attempts of the krylov mode, whether it is in
+        mixed precision, its refinement steps and fallbacks (empty for the other
+        solvers)."""
         p = self._pardiso
         if p is None:
             return {}
-        return {"analyses": p.analyses, "factorisations": p.factorisations,
+        fb = p._fallback
+        return {"analyses": p.analyses + (fb.analyses if fb else 0),
+                "factorisations": p.factorisations + (fb.factorisations if fb else 0),
                 "krylov_solves": p.krylov_solves, "krylov_iterations": p.krylov_iters,
-                "krylov_fails": p.krylov_fails}
+                "krylov_fails": p.krylov_fails, "mixed": p.mixed,
+                "refinements": p.refinements, "mixed_fallbacks": p.mixed_fallbacks}
 
     def _amg(self, K, b):
         import pyamg

@@ -238,6 +238,10 @@ class SolverOptions:
     # factorising only when that does not converge within a share of a factorisation's
     # measured cost (msfe.fe.linear, docs/theory.md part A)
     krylov: bool = False
+    # Pardiso: factorise in float32 and refine the solution in float64 to |K x - b| <=
+    # 1e-10 |b| (msfe.fe.linear MIXED_*, docs/theory.md part A); a matrix the refinement
+    # cannot solve is factorised in float64
+    mixed_precision: bool = True
     grow: float = 1.5  # growth after easy increments
     easy_iters: int = 5
     cut: float = 0.5

@@ -385,7 +385,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
         raise ModelError(f"SolverOptions.augment_at must be >= 1 (a multiple of the force "
                          f"tolerance; 1: multiplier updates only at convergence), got {opt.augment_at!r}")
     lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads,
-                       saddle_point=bool(system.is_p.any()), krylov=opt.krylov)
+                       saddle_point=bool(system.is_p.any()), krylov=opt.krylov,
+                       mixed=opt.mixed_precision)
     writer = ResultsWriter(results, system, resume=resume) if results else None
     summary = RunSummary()
     x, hist = system.initial_state()
