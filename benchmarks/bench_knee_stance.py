@@ -141,6 +141,8 @@ def main():
             "iterations_per_increment_max": int(max(its)) if its else None,
         })
     out["late_accepted"] = sum("alternative tolerance" in ln for ln in lines)
+    # where and why the time step was cut (each failed attempt costs up to max_iter solves)
+    out["cutback_lines"] = [ln.strip()[:200] for ln in lines if "cut back" in ln]
     print(json.dumps(out, indent=2))
     tag = ("_fine" if args.fine else "") + (f"_krylov_{args.krylov}" if args.krylov else "")
     res = ROOT / "benchmarks" / "results" / f"bench_knee_stance{tag}.json"

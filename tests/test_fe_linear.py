@@ -94,7 +94,25 @@ def test_weighted_matching_only_for_saddle_point_systems():
         x = lin.solve(K, b)
         assert np.linalg.norm(K @ x - b) < 1e-10 * np.linalg.norm(b)
         assert lin._pardiso.s.get_iparm(13) == (1 if saddle else 0)
-        assert lin._pardiso.s.get_iparm(2) == 3  # parallel nested dissection
+        assert lin._pardiso.s.get_iparm(2) == 0  # minimum degree below AMD_MAX_DOF
+        lin.release()
+
+
+def test_ordering_by_size(monkeypatch):
+    """Minimum degree (iparm 2 = 0) below AMD_MAX_DOF DOFs, parallel nested dissection
+    (iparm 2 = 3) from there on; both solve to round-off."""
+    import msfe.fe.linear as L
+
+    rng = np.random.default_rng(7)
+    n = 3000
+    K = _matrix(n, (rng.integers(0, n, 200), rng.integers(0, n, 200)), rng, False)
+    b = rng.standard_normal(n)
+    for limit, order in ((n + 1, 0), (n, 3)):
+        monkeypatch.setattr(L, "AMD_MAX_DOF", limit)
+        lin = LinearSolver("pardiso", threads=1, saddle_point=False)
+        x = lin.solve(K, b)
+        assert lin._pardiso.s.get_iparm(2) == order
+        assert np.linalg.norm(K @ x - b) < 1e-10 * np.linalg.norm(b)
         lin.release()
 
 

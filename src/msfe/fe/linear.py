@@ -264,6 +264,13 @@ MIXED_GIVE_UP = 3  # this many fallbacks to float64 in a row: float64 for the re
 # (linear solves 0.123 -> 0.136 s each over the full stance)
 MIXED_MIN_DOF = 50_000
 
+# systems smaller than this are ordered by minimum degree (Pardiso iparm 2 = 0), larger ones
+# by nested dissection (iparm 2 = 3). Measured on captured stance tangents: coarse knee
+# (13k DOF, 0.72M entries) minimum degree 7 % less fill, 12 % fewer flops, analysis 0.84x
+# and factorisation 0.8x the time; paper-sized knee (121k DOF) 1.3x the fill and 1.85x the
+# flops, factorisation 1.4x. The crossover lies between the two; 30k is a guess within it
+AMD_MAX_DOF = 30_000
+
 # the union of the contact couplings seen grows as the contact patches travel over the
 # stance (coarse knee: 16 % more entries than any one tangent by the end, and each
 # factorisation 50 % slower, 0.095 -> 0.142 s); at an increment's start the union is
@@ -273,7 +280,7 @@ TRIM_GROWTH = 0.05
 
 class _Pardiso:
     def __init__(self, symmetric: bool, threads: int, matching: bool = True,
-                 krylov: bool = False, mixed: bool = False):
+                 krylov: bool = False, mixed: bool = False, n: int = AMD_MAX_DOF):
         _mkl_rt_hint()
         from pypardiso import PyPardisoSolver
 
@@ -283,15 +290,16 @@ class _Pardiso:
         if name and os.path.exists(name):
             os.environ.setdefault("PYPARDISO_MKL_RT", name)
         self.symmetric = symmetric
-        self.threads, self.matching = threads, matching
+        self.threads, self.matching, self._n = threads, matching, n
         try:
             self.s.libmkl.MKL_Set_Num_Threads(ctypes.c_int(threads))
         except AttributeError:
             pass
         self.s.set_iparm(1, 1)  # use the iparm values below, not defaults
-        # nested dissection (METIS), its OpenMP version: on the knee's tangents the analysis
-        # takes 0.88x (coarse) and 0.86x (paper-sized) the serial one's time
-        self.s.set_iparm(2, 3)
+        # fill-reducing ordering: nested dissection (METIS, its OpenMP version: analysis
+        # 0.88x / 0.86x the serial one's on the coarse / paper-sized knee) for large
+        # systems, minimum degree below AMD_MAX_DOF DOFs
+        self.s.set_iparm(2, 0 if n < AMD_MAX_DOF else 3)
         self.s.set_iparm(10, 13)  # pivot perturbation 1e-13
         self.s.set_iparm(11, 1)  # scaling
         # weighted matching: needed for the zero pressure block of u-p (saddle-point)
@@ -489,7 +497,8 @@ class _Pardiso:
                 self._switch_to_double()
                 return self._direct(K, b)
             if self._fallback is None:
-                self._fallback = _Pardiso(self.symmetric, self.threads, self.matching)
+                self._fallback = _Pardiso(self.symmetric, self.threads, self.matching,
+                                          n=self._n)
             self._last_fallback = True
             return self._fallback._direct(K, b)
         self._mixed_fails = 0
@@ -566,7 +575,8 @@ class LinearSolver:
         if kind == "pardiso":
             if self._pardiso is None:
                 self._pardiso = _Pardiso(self.symmetric, self.threads, self.saddle_point,
-                                         self.krylov, self.mixed and K.shape[0] >= MIXED_MIN_DOF)
+                                         self.krylov, self.mixed and K.shape[0] >= MIXED_MIN_DOF,
+                                         K.shape[0])
             x = self._pardiso.solve(K, b)
         elif kind == "superlu":
             x = spla.splu(K.tocsc(), permc_spec="COLAMD").solve(b)
