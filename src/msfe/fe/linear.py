@@ -363,8 +363,6 @@ class _Pardiso:
         self.s._check_A(M)
         self._ia = (M.indptr + 1).astype(np.int32)
         self._ja = (M.indices + 1).astype(np.int32)
-        if self.mixed:
-            self._data32 = M.data.astype(np.float32)
         self._call(11, M, np.zeros((M.shape[0], 1)))
         self.analyses += 1
 
@@ -372,7 +370,6 @@ class _Pardiso:
         """Factorise M and solve; None when the solution misses SOLVE_RTOL (checked in
         double precision when `check`; always in mixed precision, by its refinement)."""
         if self.mixed:
-            self._data32 = M.data.astype(np.float32)
             self._call(22, M, np.zeros((M.shape[0], 1)))
             self.factorisations += 1
             return self._refine(b)
@@ -484,6 +481,8 @@ class _Pardiso:
             _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
         M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
         self._M, self._A = M, A_full
+        if self.mixed:  # what every phase reads in single precision
+            self._data32 = M.data.astype(np.float32)
         if fresh:
             self._analyse(M)
         x = self._factor_solve(M, b, check=not fresh)
@@ -520,7 +519,6 @@ class _Pardiso:
         self.mixed = False
         self.s.set_iparm(28, 0)
         self._U = None
-        self._drop_fallback()
 
     def trim_pattern(self):
         """Let the next solve re-analyse on its own matrix's pattern if the union has grown
@@ -541,8 +539,7 @@ class _Pardiso:
             self.s.free_memory(everything=True)
         except Exception:
             pass
-        if self._fallback is not None:
-            self._fallback.release()
+        self._drop_fallback()
 
 
 class LinearSolver:
