@@ -3,10 +3,11 @@
 Solves the first stance frames of the bundled coarse study's reference trial (--fine: the
 paper-sized knee, its first increments) as `msfe run` does, keeps every k-th tangent and
 right-hand side that reaches the linear solver, then analyses (phase 11), factorises
-(phase 22) and solves (phase 33) each kept system afresh under four option sets:
+(phase 22) and solves (phase 33) each kept system afresh under five option sets:
 nested dissection serial / OpenMP (iparm 2 = 2 / 3), weighted matching on / off
-(iparm 13 = 1 / 0). Reports the median time of each phase, the largest relative residual
-and the ratios to msfe's earlier setting (serial, matching on).
+(iparm 13 = 1 / 0), minimum degree (iparm 2 = 0) without matching. Reports the median
+time of each phase, the largest relative residual and the ratios to msfe's earlier
+setting (serial, matching on). Later stance tangents: e.g. --solves 250 --every 50.
 Prints the figures and writes benchmarks/results/bench_pardiso_options[_fine].json.
 Run: python benchmarks/bench_pardiso_options.py [--fine] [--solves N] [--every K]
 """
@@ -35,7 +36,8 @@ CONFIGS = {  # name: (iparm 2, iparm 13)
     "serial ND, matching (before)": (2, 1),
     "OpenMP ND, matching": (3, 1),
     "serial ND, no matching": (2, 0),
-    "OpenMP ND, no matching (now, solid-only)": (3, 0),
+    "OpenMP ND, no matching (now, solid-only >= 30k DOF)": (3, 0),
+    "minimum degree, no matching (now, solid-only < 30k DOF)": (0, 0),
 }
 
 
@@ -77,7 +79,9 @@ def time_config(K, b, symmetric, nd, matching, threads=2):
 
     s = PyPardisoSolver(mtype=-2 if symmetric else 11)
     s.libmkl.MKL_Set_Num_Threads(ctypes.c_int(threads))
-    for k, v in ((1, 1), (2, nd), (10, 13), (11, 1), (13, matching)):
+    # iparm 18 / 19 < 0: Pardiso reports the factor's non-zeros and its Mflop count, the
+    # measures of an ordering that wall-time noise on this machine does not blur
+    for k, v in ((1, 1), (2, nd), (10, 13), (11, 1), (13, matching), (18, -1), (19, -1)):
         s.set_iparm(k, v)
     A = sp.triu(K, format="csr") if symmetric else sp.csr_matrix(K)
     A.sum_duplicates()
@@ -90,8 +94,9 @@ def time_config(K, b, symmetric, nd, matching, threads=2):
         x = s._call_pardiso(A, rhs)
         t.append(time.perf_counter() - t0)
     res = float(np.linalg.norm(K @ x - b) / np.linalg.norm(b))
+    fill, mflop = int(s.iparm[17]), int(s.iparm[18])
     s.free_memory(everything=True)
-    return t, res
+    return t, res, fill, mflop
 
 
 def main():
@@ -105,30 +110,35 @@ def main():
     n = args.solves or (12 if args.fine else 60)
     every = args.every or (3 if args.fine else 6)
     kept, n_el = collect(args.fine, n, every)
-    rows = {name: {"analyse": [], "factor": [], "solve": [], "residual": []} for name in CONFIGS}
+    rows = {name: {"analyse": [], "factor": [], "solve": [], "residual": [], "fill": [],
+                   "mflop": []} for name in CONFIGS}
     for rep in range(2):  # alternate the order: no option set always runs first
         order = list(CONFIGS.items()) if rep == 0 else list(CONFIGS.items())[::-1]
         for name, (nd, matching) in order:
             for K, b, sym in kept:
-                (ta, tf, ts), r = time_config(K, b, sym, nd, matching)
-                for k, v in zip(("analyse", "factor", "solve", "residual"), (ta, tf, ts, r),
-                                strict=True):
+                (ta, tf, ts), r, fill, mflop = time_config(K, b, sym, nd, matching)
+                for k, v in zip(("analyse", "factor", "solve", "residual", "fill", "mflop"),
+                                (ta, tf, ts, r, fill, mflop), strict=True):
                     rows[name][k].append(v)
     base = next(iter(CONFIGS))
     summary = {}
     for name, r in rows.items():
         med = {k: float(np.median(r[k])) for k in ("analyse", "factor", "solve")}
         summary[name] = {**{f"{k}_s": v for k, v in med.items()},
-                         "max_residual": float(np.max(r["residual"]))}
+                         "max_residual": float(np.max(r["residual"])),
+                         "factor_nonzeros": float(np.mean(r["fill"])),
+                         "factor_mflop": float(np.mean(r["mflop"]))}
     b0 = summary[base]
     print(f"{len(kept)} tangents of the {'paper-sized' if args.fine else 'coarse'} knee "
           f"({n_el} hex8, {kept[0][0].shape[0]} DOF, {kept[0][0].nnz} non-zeros)")
     for name, r in summary.items():
         r["ratio_analyse"] = r["analyse_s"] / b0["analyse_s"]
         r["ratio_factor"] = r["factor_s"] / b0["factor_s"]
-        print(f"  {name:42s} analyse {r['analyse_s']:.4f} s ({r['ratio_analyse']:.2f}x)  "
+        r["ratio_mflop"] = r["factor_mflop"] / b0["factor_mflop"]
+        print(f"  {name:56s} analyse {r['analyse_s']:.4f} s ({r['ratio_analyse']:.2f}x)  "
               f"factor {r['factor_s']:.4f} s ({r['ratio_factor']:.2f}x)  solve "
-              f"{r['solve_s']:.4f} s  max residual {r['max_residual']:.1e}")
+              f"{r['solve_s']:.4f} s  factor Mflop {r['factor_mflop']:.0f} "
+              f"({r['ratio_mflop']:.2f}x)  max residual {r['max_residual']:.1e}")
     out = {"benchmark": "bench_pardiso_options", "fine": args.fine, "elements": n_el,
            "systems": len(kept), "dof": int(kept[0][0].shape[0]),
            "machine": platform.platform(), "configs": summary}
