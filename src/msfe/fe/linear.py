@@ -525,13 +525,13 @@ class _Pardiso:
         by more than TRIM_GROWTH over it (called at the start of an increment)."""
         self._trim = True
 
-    def resolve(self, b: np.ndarray) -> np.ndarray:
-        """Solve with the last factorisation (phase 33): a modified-Newton step."""
+    def resolve(self, b: np.ndarray) -> np.ndarray | None:
+        """Solve with the last factorisation (phase 33): a modified-Newton step; None
+        where mixed precision's refinement does not reach MIXED_RTOL."""
         if self._last_fallback:
             return self._fallback.resolve(b)
         if self.mixed:
-            x = self._refine(b)
-            return np.full(len(b), np.nan) if x is None else x
+            return self._refine(b)
         return self._call(33, self._M, b)
 
     def release(self):
@@ -597,7 +597,7 @@ class LinearSolver:
         if self._pardiso is None or self._pardiso._M is None:
             return None
         x = self._pardiso.resolve(b)
-        return x if np.all(np.isfinite(x)) else None
+        return x if x is not None and np.all(np.isfinite(x)) else None
 
     def stats(self) -> dict:
         """Pardiso's counts: analyses, factorisations (float64 fallbacks included), the
