@@ -190,6 +190,13 @@ def test_search_matches_brute_force():
     assert np.array_equal(facet >= 0, found >= 0)
     ok = found >= 0
     assert np.allclose(gap[ok], [r[3] for r, k in zip(ref, ok, strict=True) if k], atol=1e-12)
+    # the last search's facets tried first (a warm start with box-distance pruning) change
+    # nothing: from the answer itself, from a wrong facet everywhere and from none
+    for prev in (facet, (facet + 5) % len(fm), np.full(len(xs), -1)):
+        f2, xi2, g2 = C._search(xs, nrm, X, fm, radius, tol_out, prev)
+        assert np.array_equal(f2, facet)
+        assert np.allclose(xi2, xi, atol=1e-12) and np.array_equal(np.isinf(g2), np.isinf(gap))
+        assert np.allclose(g2[ok], gap[ok], atol=1e-12)
 
 
 def C_faces(local):

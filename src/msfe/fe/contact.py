@@ -139,8 +139,30 @@ def _gap(P, x, s, t):
     return g, n
 
 
+@nb.njit(cache=True)
+def _try_facet(P, xa, na, radius):
+    """(eligible, s, t, g) of the point xa (slave normal na) on the facet P, the rules of
+    _search."""
+    s, t, ok = _project(P, xa)
+    if not ok:
+        return False, s, t, 0.0
+    g, n = _gap(P, xa, s, t)
+    if abs(g) > radius or n[0] * na[0] + n[1] * na[1] + n[2] * na[2] >= 0.0:
+        return False, s, t, g
+    return True, s, t, g
+
+
+_NO_PREV = np.empty(0, np.int64)
+
+
+def _search(xs, nrm_s, xc, fm, radius, tol_out, prev=None):
+    """_search_points (below) with prev optional."""
+    return _search_points(xs, nrm_s, xc, fm, radius, tol_out, _NO_PREV if prev is None else
+                          np.ascontiguousarray(prev, dtype=np.int64))
+
+
 @nb.njit(cache=True, parallel=True)
-def _search(xs, nrm_s, xc, fm, radius, tol_out):
+def _search_points(xs, nrm_s, xc, fm, radius, tol_out, prev):
     """For each slave point: master facet (-1 if none), (s, t), gap.
 
     Candidates come from a uniform bucket grid over facet boxes padded by `radius`
@@ -148,6 +170,13 @@ def _search(xs, nrm_s, xc, fm, radius, tol_out):
     projection converged, |g| <= radius, the facet faces the slave (n_m . n_s < 0) and
     max(|s|, |t|) <= 1 + tol_out. Preference: projections inside the facet by smallest
     |g|, else the smallest excursion outside (dead zones at convex kinks).
+
+    prev (per point, -1 for none; e.g. the last search's facets) is tried first: once a
+    projection inside a facet is known, a candidate whose box lies farther from the point
+    than that |g| cannot beat it (a closest-point gap is the distance to a point of the
+    facet, which lies in its box) and is not projected. The choice is the same as without
+    prev except between facets at equal |g| (a point on their shared edge), where prev
+    keeps its facet.
     """
     nf = fm.shape[0]
     ns = xs.shape[0]
@@ -217,26 +246,47 @@ def _search(xs, nrm_s, xc, fm, radius, tol_out):
         r0 = np.searchsorted(keys, key)
         best_in = np.inf
         best_out = np.inf
+        f0 = prev[a] if len(prev) == ns else -1
+        if f0 >= 0 and f0 < nf:
+            inside_box = True
+            for k in range(3):
+                if xs[a, k] < lo[f0, k] or xs[a, k] > hi[f0, k]:
+                    inside_box = False
+            if inside_box:
+                for c in range(4):
+                    for k in range(3):
+                        P[c, k] = xc[fm[f0, c], k]
+                ok, s, t, g = _try_facet(P, xs[a], nrm_s[a], radius)
+                exc = max(abs(s), abs(t)) - 1.0
+                if ok and (exc <= 1e-9 or exc <= tol_out):
+                    if exc <= 1e-9:
+                        best_in = abs(g)
+                    else:
+                        best_out = exc
+                    facet[a] = f0
+                    xi[a, 0] = s
+                    xi[a, 1] = t
+                    gap[a] = g
         for r in range(r0, len(keys)):
             if keys[r] != key:
                 break
             f = ids[r]
+            if f == f0:
+                continue
             inside_box = True
+            d2 = 0.0  # squared distance to the facet's own (unpadded) box
             for k in range(3):
                 if xs[a, k] < lo[f, k] or xs[a, k] > hi[f, k]:
                     inside_box = False
-            if not inside_box:
+                e = max(lo[f, k] + radius - xs[a, k], xs[a, k] - hi[f, k] + radius, 0.0)
+                d2 += e * e
+            if not inside_box or d2 > best_in * best_in:
                 continue
             for c in range(4):
                 for k in range(3):
                     P[c, k] = xc[fm[f, c], k]
-            s, t, ok = _project(P, xs[a])
+            ok, s, t, g = _try_facet(P, xs[a], nrm_s[a], radius)
             if not ok:
-                continue
-            g, n = _gap(P, xs[a], s, t)
-            if abs(g) > radius:
-                continue
-            if n[0] * nrm_s[a, 0] + n[1] * nrm_s[a, 1] + n[2] * nrm_s[a, 2] >= 0.0:
                 continue
             exc = max(abs(s), abs(t)) - 1.0
             if exc <= 1e-9:
@@ -1039,7 +1089,10 @@ class Contact:
         if c is not None and c[0].shape == xc.shape and np.array_equal(c[0], xc):
             return c[1]
         xs, nrm = self._points(xc) if pts is None else pts
-        out = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside)
+        # the last search's facets first: most points stay on theirs between iterations
+        # (same choice, ~Nx fewer projections; _search_points)
+        prev = c[1][0] if c is not None and len(c[1][0]) == len(xs) else None
+        out = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside, prev)
         self._last_search = (xc.copy(), out)
         return out
 

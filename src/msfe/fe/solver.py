@@ -53,6 +53,8 @@ class RunSummary:
     iterations: int = 0
     cutbacks: int = 0
     seconds: float = 0.0
+    # wall time in evaluations (elements, loads, interactions; the line search's included)
+    # with the tangent's elimination and rigid reduction, and in linear solves
     time_assembly: float = 0.0
     time_solve: float = 0.0
     # Pardiso's work: analyses, factorisations, frozen-factorisation GMRES solves, their
@@ -248,7 +250,9 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         e0 = energy if e0 is None else e0
         s = 1.0
         if opt.line_search:
+            t0 = _time.perf_counter()  # its evaluations are assembly (most of the run's)
             s, ev_next, x_next = _line_search(system, x, dx, R, xn, hist, dt, t, opt)
+            summary.time_assembly += _time.perf_counter() - t0
             want_K = ev_next is None
         last_dx, last_energy = s * dx, s * energy
         # x_next: the evaluated point, its rigid slave DOFs set from the rigid map
