@@ -8,7 +8,9 @@ model time reached and the share of stance, increments / Newton iterations / cut
 per step, iterations per increment, the time split (element + interaction assembly,
 contact alone, linear solves, the rest), peak memory. Goals (issue #8): full stance of the
 paper-sized knee < 30 min, coarse < 2 min on this 2-core machine.
-Prints the figures and writes benchmarks/results/bench_knee_stance[_fine].json.
+Prints the figures and writes benchmarks/results/bench_knee_stance[_fine].json, with the
+time of a fixed reference workload before and after (`calibrate`): wall times on this
+machine drift by up to 40 % within an hour, so compare runs by wall_per_calibration.
 --krylov on|off overrides SolverOptions.krylov (the knee's default otherwise).
 Run: python benchmarks/bench_knee_stance.py [--fine] [--max-seconds S] [--krylov on|off]
 """
@@ -36,6 +38,30 @@ from msfe.studies.study import load_study, trial_specs  # noqa: E402
 from msfe.studies.trial import build_trial_model  # noqa: E402
 
 
+def calibrate(repeats: int = 5) -> float:
+    """Seconds of a fixed workload like the run's (a Pardiso analysis + factorisation +
+    solve of a 3D 7-point Laplacian, 22^3 unknowns, nested in msfe's LinearSolver; best
+    of `repeats`): this machine's speed drifts by up to 40 % within an hour, so wall times
+    of runs are compared as multiples of it."""
+    import scipy.sparse as sp
+
+    from msfe.fe.linear import LinearSolver
+
+    m = 22
+    L1 = sp.diags([-np.ones(m - 1), 2.0 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+    I1 = sp.identity(m)
+    A = (sp.kron(sp.kron(L1, I1), I1) + sp.kron(sp.kron(I1, L1), I1)
+         + sp.kron(sp.kron(I1, I1), L1)).tocsr() + 1e-3 * sp.identity(m ** 3, format="csr")
+    b = np.ones(m ** 3)
+    best = np.inf
+    for _ in range(repeats):
+        lin = LinearSolver("auto", saddle_point=False)
+        c0 = time.perf_counter()
+        lin.solve(A, b)
+        best = min(best, time.perf_counter() - c0)
+    return best
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--fine", action="store_true", help="the paper-sized default knee (~31k hex8)")
@@ -51,6 +77,7 @@ def main():
     spec = next(s for s in trial_specs(study, out, verbose=False)
                 if s.trial == study.subjects[0].reference)
     Path(spec.out).mkdir(parents=True, exist_ok=True)
+    cal0 = calibrate()
     t0 = time.perf_counter()
     knee, full, loads, model, info = build_trial_model(spec)
     t_build = time.perf_counter() - t0
@@ -98,6 +125,7 @@ def main():
             timer.cancel()
         contact_mod.Contact.evaluate = orig
     wall = time.perf_counter() - t1
+    cal1 = calibrate()
 
     from msfe.fe.results import read_results
 
@@ -114,6 +142,10 @@ def main():
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
         "goal_s": 1800 if args.fine else 120,
         "krylov": bool(model.options.krylov),
+        # the reference workload before and after the run (calibrate): compare runs by
+        # solve_wall_s / its mean, not by wall time alone
+        "calibration_s": [round(cal0, 4), round(cal1, 4)],
+        "wall_per_calibration": round(wall / (0.5 * (cal0 + cal1))),
     }
     steps = np.asarray(r["step"]) if len(r["time"]) else np.zeros(0, int)
     out["increments_per_step"] = {s.name: int(np.sum(steps == k)) for k, s in enumerate(model.steps)}

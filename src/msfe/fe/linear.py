@@ -31,6 +31,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from msfe.fe.assembly import add_keep_pattern
+
 
 class LinearSolverError(RuntimeError):
     pass
@@ -471,14 +473,16 @@ class _Pardiso:
             if not _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data):
                 data = None
         fresh = data is None
-        if fresh:  # grow the pattern: the union of the old one and this matrix's
-            ones = sp.csr_matrix((np.ones(A.nnz), A.indices, A.indptr), shape=A.shape)
+        if fresh:  # grow the pattern: the union of the old one and this matrix's, in one
+            # threaded merge (scipy's + of two patterns of ones took 0.15 s on the
+            # paper-sized knee's tangents, its sort and the scatter 0.05 s more)
             if U is not None and U.shape == A.shape:
-                ones = ones + sp.csr_matrix((np.ones(U.nnz), U.indices, U.indptr), shape=A.shape)
-            ones.sort_indices()
-            U = self._U = ones
-            data = np.zeros(U.nnz)
-            _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
+                U = add_keep_pattern(A, sp.csr_matrix((np.zeros(U.nnz), U.indices, U.indptr),
+                                                      shape=A.shape))
+            else:
+                U = sp.csr_matrix((A.data.copy(), A.indices, A.indptr), shape=A.shape)
+            self._U = U  # its pattern is what later tangents are scattered into
+            data = U.data
         M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
         self._M, self._A = M, A_full
         if self.mixed:  # what every phase reads in single precision
