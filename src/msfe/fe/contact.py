@@ -258,7 +258,7 @@ def _search_points(xs, nrm_s, xc, fm, radius, tol_out, prev):
                         P[c, k] = xc[fm[f0, c], k]
                 ok, s, t, g = _try_facet(P, xs[a], nrm_s[a], radius)
                 exc = max(abs(s), abs(t)) - 1.0
-                if ok and (exc <= 1e-9 or exc <= tol_out):
+                if ok and exc <= max(tol_out, 1e-9):
                     if exc <= 1e-9:
                         best_in = abs(g)
                     else:
@@ -1090,7 +1090,7 @@ class Contact:
             return c[1]
         xs, nrm = self._points(xc) if pts is None else pts
         # the last search's facets first: most points stay on theirs between iterations
-        # (same choice, ~Nx fewer projections; _search_points)
+        # (the same choice, fewer projections; _search_points)
         prev = c[1][0] if c is not None and len(c[1][0]) == len(xs) else None
         out = _search(xs, nrm, xc, self.fm, self.radius, self.tol_outside, prev)
         self._last_search = (xc.copy(), out)
