@@ -59,6 +59,7 @@ def calibrate(repeats: int = 5) -> float:
         c0 = time.perf_counter()
         lin.solve(A, b)
         best = min(best, time.perf_counter() - c0)
+        lin.release()  # Pardiso's factor memory, before the run
     return best
 
 
