@@ -247,32 +247,18 @@ def _search_points(xs, nrm_s, xc, fm, radius, tol_out, prev):
         best_in = np.inf
         best_out = np.inf
         f0 = prev[a] if len(prev) == ns else -1
-        if f0 >= 0 and f0 < nf:
-            inside_box = True
-            for k in range(3):
-                if xs[a, k] < lo[f0, k] or xs[a, k] > hi[f0, k]:
-                    inside_box = False
-            if inside_box:
-                for c in range(4):
-                    for k in range(3):
-                        P[c, k] = xc[fm[f0, c], k]
-                ok, s, t, g = _try_facet(P, xs[a], nrm_s[a], radius)
-                exc = max(abs(s), abs(t)) - 1.0
-                if ok and exc <= max(tol_out, 1e-9):
-                    if exc <= 1e-9:
-                        best_in = abs(g)
-                    else:
-                        best_out = exc
-                    facet[a] = f0
-                    xi[a, 0] = s
-                    xi[a, 1] = t
-                    gap[a] = g
-        for r in range(r0, len(keys)):
-            if keys[r] != key:
-                break
-            f = ids[r]
-            if f == f0:
-                continue
+        # r = r0 - 1 stands for the last facet f0, tried before the cell's candidates
+        for r in range(r0 - 1, len(keys)):
+            if r < r0:
+                if f0 < 0 or f0 >= nf:
+                    continue
+                f = f0
+            else:
+                if keys[r] != key:
+                    break
+                f = ids[r]
+                if f == f0:
+                    continue
             inside_box = True
             d2 = 0.0  # squared distance to the facet's own (unpadded) box
             for k in range(3):
