@@ -194,3 +194,37 @@ def test_add_keep_pattern_sums_on_the_union_and_keeps_explicit_zeros():
             if keep[i] and keep[j]}
     assert Cm.nnz == len(kept | set(zip(*B.tocoo().coords, strict=True)))
     assert Cm.has_canonical_format
+
+
+def test_add_coo_keep_pattern_matches_a_dense_sum_with_duplicates_and_long_rows():
+    """The COO path (contact and rigid-reduction blocks): the dense A + B with B's
+    duplicates summed, on the union of the patterns with explicit zeros kept, as
+    add_keep_pattern does from a scipy COO -> CSR; rows of B longer than a few dozen
+    entries (a reference point's row) and empty ones; 32-bit indices out."""
+    import scipy.sparse as sps
+
+    from msfe.fe.assembly import add_coo_keep_pattern, add_keep_pattern
+
+    rng = np.random.default_rng(3)
+    n = 200
+    A = sps.random(n, n, 0.05, random_state=2, format="csr")
+    A.data[:7] = 0.0
+    rows = np.concatenate([rng.integers(0, n, 3000), np.full(900, 17)])  # row 17: long
+    cols = np.concatenate([rng.integers(0, n, 3000), rng.integers(0, n, 900)])
+    rows[:50] = 5  # row 5 repeats one column: one entry, the sum of 50
+    cols[:50] = 9
+    rows = np.where(rows == 100, 101, rows)  # row 100 of B stays empty
+    vals = rng.normal(size=len(rows))
+    vals[60] = 0.0  # an explicit zero of B is kept too
+    B = sps.coo_matrix((vals, (rows, cols)), shape=(n, n))
+    for keep in (None, rng.random(n) > 0.3):
+        C = add_coo_keep_pattern(A, rows, cols, vals, keep=keep)
+        Am = A.toarray() if keep is None else A.toarray() * keep[:, None] * keep[None, :]
+        assert np.abs(C.toarray() - (Am + B.toarray())).max() < 1e-13
+        ref = add_keep_pattern(A, B.tocsr(), keep)
+        assert np.array_equal(C.indptr, ref.indptr) and np.array_equal(C.indices, ref.indices)
+        assert C.has_canonical_format and C.indices.dtype == np.int32
+        assert np.all(np.diff(C.indices[C.indptr[17]:C.indptr[18]]) > 0)
+        assert np.isclose(C[5, 9], vals[:50].sum() + Am[5, 9])
+        assert C.indptr[101] == C.indptr[100] + (np.count_nonzero(keep[100] * keep[A.indices[
+            A.indptr[100]:A.indptr[101]]]) if keep is not None else A.indptr[101] - A.indptr[100])

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from msfe.fe.assembly import add_keep_pattern
+from msfe.fe.assembly import add_keep_pattern, canonical, csr
 
 
 class LinearSolverError(RuntimeError):
@@ -172,13 +172,11 @@ def strip_eliminated(K: sp.csr_matrix) -> sp.csr_matrix:
     analysis and factorisation of a coarse stance tangent take 0.77x and 0.74x the time
     (medians of 3 and 6 on 2 threads; a run of the first 12 stance frames: linear solves
     24.2 -> 20.1 s)."""
-    K = sp.csr_matrix(K)
-    K.sum_duplicates()
-    K.sort_indices()
+    K = canonical(sp.csr_matrix(K) if not sp.isspmatrix_csr(K) else K)
     bp, bi, bx = _strip(K.indptr, K.indices, K.data)
     if len(bi) == K.nnz:  # nothing to strip (e.g. a tangent reduced by Rigid.reduce)
         return K
-    return sp.csr_matrix((bx, bi, bp), shape=K.shape)
+    return csr(bx, bi, bp, K.shape, canonical_format=True)
 
 
 # frozen-factorisation GMRES (LinearSolver(krylov=True)): a Newton tangent is first solved
@@ -477,13 +475,13 @@ class _Pardiso:
             # threaded merge (scipy's + of two patterns of ones took 0.15 s on the
             # paper-sized knee's tangents, its sort and the scatter 0.05 s more)
             if U is not None and U.shape == A.shape:
-                U = add_keep_pattern(A, sp.csr_matrix((np.zeros(U.nnz), U.indices, U.indptr),
-                                                      shape=A.shape))
+                U = add_keep_pattern(A, csr(np.zeros(U.nnz), U.indices, U.indptr, A.shape,
+                                            canonical_format=True))
             else:
-                U = sp.csr_matrix((A.data.copy(), A.indices, A.indptr), shape=A.shape)
+                U = csr(A.data.copy(), A.indices, A.indptr, A.shape, canonical_format=True)
             self._U = U  # its pattern is what later tangents are scattered into
             data = U.data
-        M = sp.csr_matrix((data, U.indices, U.indptr), shape=A.shape)
+        M = csr(data, U.indices, U.indptr, A.shape, canonical_format=True)
         self._M, self._A = M, A_full
         if self.mixed:  # what every phase reads in single precision
             self._data32 = M.data.astype(np.float32)

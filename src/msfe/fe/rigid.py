@@ -26,7 +26,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
-from msfe.fe.assembly import add_keep_pattern, canonical
+from msfe.fe.assembly import add_coo_keep_pattern, canonical
 from msfe.fe.model import RP_DOFS, ModelError, factor
 
 
@@ -521,7 +521,7 @@ class Rigid:
         rows = np.concatenate([rows[ok], drop])
         cols = np.concatenate([cols[ok], drop])
         vals = np.concatenate([vals[ok], np.ones(len(drop))])
-        Kr = add_keep_pattern(K, sp.csr_matrix((vals, (rows, cols)), shape=(n, n)), keep=live)
+        Kr = add_coo_keep_pattern(K, rows, cols, vals, keep=live)
         Rr = self.reduce_residual(R, x, t, Js)
         react = Rr[fixed].copy()
         Rr[fixed] = 0.0

@@ -357,16 +357,10 @@ class System:
         return react, K_extra
 
     def matrix(self, Kdata, K_extra=None) -> sp.csr_matrix:
-        n = self.n_dof
-        if n == self.pattern.n:
-            K = self.pattern.matrix(Kdata)
-        else:  # reference-point DOFs: empty rows/columns after the nodal pattern
-            p = self.pattern
-            indptr = np.concatenate([p.indptr, np.full(n - p.n, p.indptr[-1])])
-            K = sp.csr_matrix((Kdata, p.indices, indptr), shape=(n, n), copy=False)
+        # reference-point DOFs: empty rows/columns after the nodal pattern
+        K = self.pattern.matrix(Kdata, self.n_dof)
         if K_extra is not None and len(K_extra[0]):
-            K = assembly.add_keep_pattern(K, sp.csr_matrix((K_extra[2], (K_extra[0], K_extra[1])),
-                                                           shape=(n, n)))
+            K = assembly.add_coo_keep_pattern(K, *K_extra)
         return K
 
     def linearize(self, ev: Evaluation, x: np.ndarray, t: float):
