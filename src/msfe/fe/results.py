@@ -73,6 +73,7 @@ class ResultsWriter:
         self.path = Path(path)
         self.system = system
         fp = fingerprint(system)
+        self._handles = {}  # path -> h5py object (_get)
         if resume and self.path.exists():
             self.f = h5py.File(self.path, "a")
             if self.f.attrs.get("fingerprint") != fp:
@@ -137,6 +138,25 @@ class ResultsWriter:
             if ds.shape[0] > n:
                 ds.resize(n, axis=0)
 
+    def _get(self, name: str):
+        """The dataset at name, its handle kept: h5py's path lookups (a group walk per
+        call, ~100 per increment) cost more than the small rows they find."""
+        ds = self._handles.get(name)
+        if ds is None:
+            ds = self._handles[name] = self.f[name]
+        return ds
+
+    def _state(self, st, name: str, value):
+        """_overwrite in slot group st, through the handle cache (a recreated dataset,
+        after a change of shape, replaces its handle)."""
+        key = f"{st.name}/{name}"
+        ds = self._handles.get(key)
+        if ds is not None and ds.shape == np.shape(value):
+            ds[...] = value
+            return
+        _overwrite(st, name, value)
+        self._handles[key] = st[name]
+
     def append(self, step: int, t: float, x, react_full, gp, hist, controller: dict, log_line: str):
         f = self.f
         s = self.system
@@ -148,36 +168,36 @@ class ResultsWriter:
         r = np.zeros((nn, 4))
         r[:, :3] = react_full[: 3 * nn].reshape(nn, 3)
         r[has, 3] = react_full[s.dofmap.p_index[has]]
-        _push(f["time"], t)
-        _push(f["step"], step)
-        _push(f["u"], u)
-        _push(f["p"], p)
-        _push(f["reaction"], r)
+        get = self._get
+        _push(get("time"), t)
+        _push(get("step"), step)
+        _push(get("u"), u)
+        _push(get("p"), p)
+        _push(get("reaction"), r)
         n_new = int(f.attrs["n_committed"]) + 1
-        st = f[f"state{n_new % 2}"]  # the slot not holding the committed state
-        _overwrite(st, "x", x)
+        st = get(f"state{n_new % 2}")  # the slot not holding the committed state
+        self._state(st, "x", x)
         for b, g, h in zip(s.blocks, gp, hist, strict=True):
-            gb = f[f"blocks/{b.name}"]
             for k in ("stress", "strain", "p", "J"):
-                _push(gb[k], g[k])
-            _overwrite(st, f"hist/{b.name}", h)
+                _push(get(f"blocks/{b.name}/{k}"), g[k])
+            self._state(st, f"hist/{b.name}", h)
         for inter in s.interactions:
             if hasattr(inter, "output"):
                 for k, v in inter.output(s, x).items():
                     name = f"interactions/{inter.name}/{k}"
-                    if name not in f:
+                    if name not in self._handles and name not in f:
                         _ext(f, name, np.shape(v))
-                    _push(f[name], v)
+                    _push(get(name), v)
             if hasattr(inter, "get_state"):
                 for k, v in inter.get_state().items():
-                    _overwrite(st, f"inter/{inter.name}/{k}", v)
+                    self._state(st, f"inter/{inter.name}/{k}", v)
         if s.rigid is not None:
-            _overwrite(st, "rigid_release", s.rigid.get_state())
+            self._state(st, "rigid_release", s.rigid.get_state())
             for name, d in s.rigid.output(x, react_full, t).items():
                 for k, v in d.items():
-                    _push(f[f"rigid/{name}/{k}"], v)
+                    _push(get(f"rigid/{name}/{k}"), v)
         st.attrs.update(controller)
-        _push(f["log"], log_line)
+        _push(get("log"), log_line)
         f.flush()
         f.attrs["n_committed"] = n_new
         f.flush()
@@ -205,6 +225,7 @@ class ResultsWriter:
         return x, hist, dict(st.attrs)
 
     def close(self):
+        self._handles = {}
         if self.f:
             self.f.close()
             self.f = None
