@@ -155,6 +155,8 @@ def main():
         out.update({
             "increments": summary.increments, "newton_iterations": summary.iterations,
             "cutbacks": summary.cutbacks,
+            # Newton steps made with the last factorisation (SolverOptions.tail_reuse)
+            "reused_factorisation_steps": summary.reused,
             "iterations_per_increment_mean": round(float(np.mean(its)), 2) if its else None,
             "iterations_per_increment_max": int(max(its)) if its else None,
             "time_split_s": {

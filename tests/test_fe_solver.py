@@ -9,6 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from msfe.fe.linear import pardiso_available
 from msfe.fe.mesh import structured_box
 from msfe.fe.model import Block, Model, Prescribed, Step, ramp
 from msfe.fe.results import export_xdmf, read_results
@@ -219,6 +220,68 @@ def test_alternative_tolerance_accepts_a_residual_floor_after_late_iters(tmp_pat
     assert [lg.tol[0] for lg in s.logs] == pytest.approx(1e-8 * load, rel=1e-9)
     assert np.all(l2 < 0.7 * load)
     assert np.abs(a["u"] - b["u"]).max() < 1e-9
+
+
+class _ForceJump:
+    """A test interaction: a force of +-f at one DOF, its sign that of x[dof] - u0, no
+    tangent. With u0 at the equilibrium of the model without it, no state has a residual
+    below ~f: the floor a contact point switching facets makes (theory A, "Convergence")."""
+
+    def __init__(self, dof, u0, f):
+        self.name, self.dof, self.u0, self.f = "jump", dof, u0, f
+
+    def setup(self, system):
+        pass
+
+    def evaluate(self, system, x, t, want_K):
+        from msfe.fe.interactions import Contribution
+
+        return Contribution(np.array([self.dof]),
+                            np.array([self.f if x[self.dof] > self.u0 else -self.f]))
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="reuses Pardiso's factorisation")
+def test_tail_reuse_steps_with_the_last_factorisation_in_a_residual_floor(tmp_path):
+    """SolverOptions.tail_reuse: in a residual floor (line search backtracking, residual
+    falling by < 30 %, within 10x the alternative tolerance) Newton steps with the last
+    factorisation. A squashed cube with a force jump at the equilibrium of one lateral
+    DOF: with and without the reuse the increment is accepted at the alternative
+    tolerance after late_iters iterations with the same residuals and state, the reuse
+    with fewer factorisations; without the jump (quadratic convergence) nothing is reused."""
+    from dataclasses import replace
+
+    from msfe.fe.model import SolverOptions
+
+    mesh = structured_box(2, 2, 2, (1.0, 1.0, 1.0))
+    base = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                 prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                             Prescribed("zmin", "uz"), Prescribed("zmax", "uz", -0.3, ramp(0.0, 1.0))],
+                 steps=[Step("squash", 1.0, 1.0)],
+                 options=SolverOptions(rtol=1e-10, rtol_late=5e-3, force_scale="load", etol=None,
+                                       dtol=None, linear_solver="pardiso", max_iter=30))
+    plain = solve(replace(base, options=replace(base.options, tail_reuse=True)),
+                  str(tmp_path / "plain.h5"))
+    assert plain.reused == 0 and plain.iterations == 3
+    u0 = read_results(tmp_path / "plain.h5")["u"][-1]
+    node = int(np.argmin(np.linalg.norm(mesh.nodes - [1.0, 1.0, 0.5], axis=1)))
+    runs = {}
+    for tail in (False, True):
+        m = replace(base, interactions=[_ForceJump(3 * node, u0[node, 0], 1e-3)],
+                    options=replace(base.options, tail_reuse=tail))
+        lines = []
+        s = solve(m, str(tmp_path / f"jump{tail}.h5"), progress=lines.append)
+        assert (f"({s.reused} with the last factorisation)" in lines[-1]) == tail
+        assert s.increments == 1 and s.cutbacks == 0
+        lg = s.logs[-1]
+        assert lg.late and len(lg.residuals) == 10  # accepted after late_iters = 9
+        assert min(r[0] for r in lg.residuals) > 1e-3  # the floor: never below f
+        runs[tail] = s, read_results(tmp_path / f"jump{tail}.h5")["u"][-1]
+    (s0, x0), (s1, x1) = runs[False], runs[True]
+    assert s0.reused == 0 and s1.reused >= 2 and s1.logs[-1].reused == s1.reused
+    assert s1.linear["factorisations"] == s0.linear["factorisations"] - s1.reused
+    assert np.allclose([r[0] for r in s1.logs[-1].residuals],
+                       [r[0] for r in s0.logs[-1].residuals], rtol=1e-3)
+    assert np.abs(x1 - x0).max() < 1e-6 and np.abs(x1 - u0).max() < 1e-3
 
 
 def test_load_force_scale_judges_forces_against_the_load_carried(tmp_path):

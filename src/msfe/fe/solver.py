@@ -27,6 +27,7 @@ from msfe.fe.system import System
 log = logging.getLogger("msfe.fe")
 
 
+TAIL_RATIO, TAIL_BAND = 0.7, 10.0  # SolverOptions.tail_reuse: see _iterate
 AUGMENT_BUDGET = 4  # all Newton solves of one increment together: at most this many max_iter
 
 
@@ -45,6 +46,7 @@ class IncrementLog:
     tol: tuple[float, float] = (0.0, 0.0)  # the (|R_u|, |R_p|) tolerances of the increment
     solve_iters: int = 0  # Newton iterations of the longest solve between multiplier updates
     late: bool = False  # accepted at the alternative tolerance rtol_late (SolverOptions)
+    reused: int = 0  # steps made with the last factorisation (SolverOptions.tail_reuse)
 
 
 @dataclass
@@ -56,6 +58,7 @@ class RunSummary:
     # wall time in evaluations (elements, loads, interactions; the line search's included)
     # with the tangent's elimination and rigid reduction, and in linear solves
     time_assembly: float = 0.0
+    reused: int = 0  # modified-Newton steps in residual floors (SolverOptions.tail_reuse)
     time_solve: float = 0.0
     # Pardiso's work: analyses, factorisations, frozen-factorisation GMRES solves, their
     # iterations and failed attempts (LinearSolver.stats)
@@ -152,6 +155,10 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     n_early = 0  # early multiplier updates made (SolverOptions.augment_at)
     updated = False  # the multipliers changed since the last Newton step
     ev_next = None  # the line search's evaluation at the new x, reused for its residual
+    # the residual floor of a contact point switching facets (SolverOptions.tail_reuse):
+    # the last step's line search backtracked, its residual fell by less than TAIL_RATIO
+    # and it is within TAIL_BAND of the alternative tolerance
+    last_s, last_nu, reused, n_reused = 1.0, None, False, 0
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
         if ev_next is not None:
@@ -217,10 +224,27 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             # flagged only where the alternative tolerance let it pass
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
-                                                         late=late and nu_ > tol_main[0])
+                                                         late=late and nu_ > tol_main[0],
+                                                         reused=n_reused)
         if it - it_aug == opt.max_iter or it == max_total:
             break
         dx = None
+        stalled = (opt.tail_reuse and opt.rtol_late is not None and last_nu is not None
+                   and last_s < 1.0 and nu_ > TAIL_RATIO * last_nu
+                   and nu_ <= TAIL_BAND * opt.rtol_late * load
+                   and not (reused and nu_ >= last_nu))  # a reused step that did not help
+        last_nu = nu_
+        reused = False
+        if stalled and not updated:
+            # a modified-Newton step with the last factorisation: in the floor the full
+            # step is cut back by the line search whatever the tangent, so a fresh one
+            # (evaluation, reduction, factorisation) buys little
+            t0 = _time.perf_counter()
+            dx = lin.resolve(-R)
+            summary.time_solve += _time.perf_counter() - t0
+            reused = dx is not None
+            n_reused += reused
+            summary.reused += reused
         if updated and opt.reuse_after_update:
             # a multiplier update moved the residual past the tolerance: first a modified-
             # Newton step with the last factorisation (the multipliers barely change the
@@ -251,9 +275,11 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         s = 1.0
         if opt.line_search:
             t0 = _time.perf_counter()  # its evaluations are assembly (most of the run's)
-            s, ev_next, x_next = _line_search(system, x, dx, R, xn, hist, dt, t, opt)
+            s, ev_next, x_next = _line_search(system, x, dx, R, xn, hist, dt, t, opt,
+                                              full_K=not reused)
             summary.time_assembly += _time.perf_counter() - t0
             want_K = ev_next is None
+        last_s = s
         last_dx, last_energy = s * dx, s * energy
         # x_next: the evaluated point, its rigid slave DOFs set from the rigid map
         x = x_next if ev_next is not None else x + s * dx
@@ -302,7 +328,7 @@ def _predict(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary) -> 
     return x_new
 
 
-def _line_search(system, x, dx, R0, xn, hist, dt, t, opt):
+def _line_search(system, x, dx, R0, xn, hist, dt, t, opt, full_K=True):
     """Backtracking on the energy |dx . R(x + s dx)| (Matthies & Strang 1979 style).
     Returns s, the evaluation at x + s dx (with the tangent when s = 1, residual-only
     after backtracking; None if the last one tried was at another s or inverted an
@@ -315,7 +341,7 @@ def _line_search(system, x, dx, R0, xn, hist, dt, t, opt):
     # the full step is evaluated with its tangent: it is accepted in most iterations, and
     # the next Newton step then needs no second evaluation (coarse knee: a residual-only
     # evaluation costs 36 ms, one with the tangent 54 ms)
-    ev = system.evaluate(x1, xn, hist, dt, t, want_K=True)
+    ev = system.evaluate(x1, xn, hist, dt, t, want_K=full_K)
     if ev.fail_element >= 0:
         e1 = np.inf
     else:
@@ -456,7 +482,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 easy = easy + 1 if easy_inc else 0
                 dt = min(dt_try * opt.grow, dt_max) if easy_inc else dt_try
                 line = (f"step {si} {step.name} inc {inc} t {t:.6g} dt {dt_try:.4g} iters {its} "
-                        f"|R| " + " ".join(f"{a:.2e}/{b:.2e}" for a, b in ilog.residuals)
+                        + (f"({ilog.reused} with the last factorisation) " if ilog.reused else "")
+                        + "|R| " + " ".join(f"{a:.2e}/{b:.2e}" for a, b in ilog.residuals)
                         + (f" (accepted at the alternative tolerance {ilog.tol[0]:.2e})"
                            if ilog.late else ""))
                 log.info(line)

@@ -202,7 +202,9 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
                              "time_assembly": s.time_assembly, "time_solve": s.time_solve,
                              # increments accepted at SolverOptions.rtol_late (their /log
                              # lines in results.h5 say so)
-                             "late_accepted": sum(lg.late for lg in s.logs if lg.converged)}
+                             "late_accepted": sum(lg.late for lg in s.logs if lg.converged),
+                             # Newton steps with the last factorisation (tail_reuse)
+                             "reused_factorisation_steps": s.reused}
         except ConvergenceError as exc:
             rec["diagnosis"] = str(exc)
         except Exception as exc:  # linear-solver failures, a results file of another model
