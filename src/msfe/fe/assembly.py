@@ -220,16 +220,16 @@ def _merge_row(ia, da, a, ae, ib, db, b, be, keep, masked, ind, dat, k, write):
 
 
 @nb.njit(cache=True, parallel=True)
-def _csr_union_add(n, pa, ia, da, pb, ib, db, keep, masked):
-    """A + B on the union of the patterns (both canonical CSR); with masked, A's entries
-    outside the rows and columns where keep holds are left out. Rows are counted, then
-    filled, each pass threaded over rows."""
+def _merge_rows(n, pa, ia, da, bs, be, ib, db, keep, masked):
+    """Row r of A merged with B's entries bs[r]:be[r] (sorted, distinct columns), every
+    row (A's masked as in _merge_row): counted, then filled, each pass threaded over rows.
+    Returns the CSR arrays (indptr in A's index type)."""
     cnt = np.zeros(n + 1, dtype=np.int64)
     dummy_i = np.empty(0, dtype=ia.dtype)
     dummy_d = np.empty(0)
     for r in nb.prange(n):
         ae = pa[r + 1] if (not masked or keep[r]) else pa[r]
-        cnt[r + 1] = _merge_row(ia, da, pa[r], ae, ib, db, pb[r], pb[r + 1], keep, masked,
+        cnt[r + 1] = _merge_row(ia, da, pa[r], ae, ib, db, bs[r], be[r], keep, masked,
                                 dummy_i, dummy_d, 0, False)
     for r in range(n):
         cnt[r + 1] += cnt[r]
@@ -237,9 +237,16 @@ def _csr_union_add(n, pa, ia, da, pb, ib, db, keep, masked):
     dat = np.empty(cnt[n])
     for r in nb.prange(n):
         ae = pa[r + 1] if (not masked or keep[r]) else pa[r]
-        _merge_row(ia, da, pa[r], ae, ib, db, pb[r], pb[r + 1], keep, masked, ind, dat,
+        _merge_row(ia, da, pa[r], ae, ib, db, bs[r], be[r], keep, masked, ind, dat,
                    cnt[r], True)
     return cnt.astype(pa.dtype), ind, dat
+
+
+@nb.njit(cache=True)
+def _csr_union_add(n, pa, ia, da, pb, ib, db, keep, masked):
+    """A + B on the union of the patterns (both canonical CSR); with masked, A's entries
+    outside the rows and columns where keep holds are left out."""
+    return _merge_rows(n, pa, ia, da, pb[:n], pb[1:], ib, db, keep, masked)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -247,7 +254,7 @@ def _csr_add_coo(n, pa, ia, da, rows, cols, vals, keep, masked):
     """A + B for B given as COO triplets (duplicates summed), on the union of the patterns
     (A canonical CSR); with masked, A's entries outside the rows and columns where keep
     holds are left out. B is put in row-major order with sorted columns, duplicates
-    summed, then each row merged with A's as in _csr_union_add."""
+    summed, then each row merged with A's (_merge_rows)."""
     m = len(rows)
     # row-major order with columns sorted: counting sort by column, then a stable one by
     # row (two linear passes; a comparison sort per row took 3x as long)
@@ -283,22 +290,7 @@ def _csr_add_coo(n, pa, ia, da, rows, cols, vals, keep, masked):
                 bi[w], bd[w] = bi[i], bd[i]
                 w += 1
         be[r] = w
-    cnt = np.zeros(n + 1, dtype=np.int64)
-    dummy_i = np.empty(0, dtype=ia.dtype)
-    dummy_d = np.empty(0)
-    for r in nb.prange(n):
-        ae = pa[r + 1] if (not masked or keep[r]) else pa[r]
-        cnt[r + 1] = _merge_row(ia, da, pa[r], ae, bi, bd, bp[r], be[r], keep, masked,
-                                dummy_i, dummy_d, 0, False)
-    for r in range(n):
-        cnt[r + 1] += cnt[r]
-    ind = np.empty(cnt[n], dtype=ia.dtype)
-    dat = np.empty(cnt[n])
-    for r in nb.prange(n):
-        ae = pa[r + 1] if (not masked or keep[r]) else pa[r]
-        _merge_row(ia, da, pa[r], ae, bi, bd, bp[r], be[r], keep, masked, ind, dat,
-                   cnt[r], True)
-    return cnt.astype(pa.dtype), ind, dat
+    return _merge_rows(n, pa, ia, da, bp[:n], be, bi, bd, keep, masked)
 
 
 def csr(data, indices, indptr, shape, canonical_format=False) -> sp.csr_matrix:
