@@ -98,11 +98,9 @@ class Pattern:
         """The (n, n) matrix of these values (n >= self.n: empty rows and columns after
         the pattern's, e.g. reference-point DOFs), on cached 32-bit index arrays."""
         n = self.n if n is None else n
-        key = ("_idx32", n)
-        if getattr(self, "_idx32_n", None) != key:
+        if getattr(self, "_idx32_n", None) != n:
             ptr = np.concatenate([self.indptr, np.full(n - self.n, self.indptr[-1])])
-            self._idx32 = (index32(ptr), index32(self.indices))
-            self._idx32_n = key
+            self._idx32, self._idx32_n = (index32(ptr), index32(self.indices)), n
         ptr, ind = self._idx32
         return csr(data, ind, ptr, (n, n), canonical_format=True)  # built sorted, unique
 
@@ -341,7 +339,7 @@ def add_coo_keep_pattern(A: sp.csr_matrix, rows, cols, vals, keep: np.ndarray | 
     """add_keep_pattern(A, B) for B given as COO triplets (rows, cols, vals; duplicates are
     summed), in one threaded pass instead of scipy's COO -> CSR conversion, its sort and
     duplicate sum, and the union merge (the coarse knee's contact block: 144k triplets onto
-    a 0.8M-entry tangent, 16 -> 3 ms)."""
+    a 0.8M-entry tangent, 19-20 -> 6-8 ms with the 32-bit pattern matrix)."""
     A = canonical(A)
     masked = keep is not None
     kp = np.ascontiguousarray(keep, dtype=np.bool_) if masked else np.ones(1, np.bool_)

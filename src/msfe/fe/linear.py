@@ -172,7 +172,7 @@ def strip_eliminated(K: sp.csr_matrix) -> sp.csr_matrix:
     analysis and factorisation of a coarse stance tangent take 0.77x and 0.74x the time
     (medians of 3 and 6 on 2 threads; a run of the first 12 stance frames: linear solves
     24.2 -> 20.1 s)."""
-    K = canonical(sp.csr_matrix(K) if not sp.isspmatrix_csr(K) else K)
+    K = canonical(K if sp.issparse(K) else sp.csr_matrix(K))
     bp, bi, bx = _strip(K.indptr, K.indices, K.data)
     if len(bi) == K.nnz:  # nothing to strip (e.g. a tangent reduced by Rigid.reduce)
         return K

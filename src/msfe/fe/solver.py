@@ -54,11 +54,11 @@ class RunSummary:
     increments: int = 0
     iterations: int = 0
     cutbacks: int = 0
+    reused: int = 0  # modified-Newton steps in residual floors (SolverOptions.tail_reuse)
     seconds: float = 0.0
     # wall time in evaluations (elements, loads, interactions; the line search's included)
     # with the tangent's elimination and rigid reduction, and in linear solves
     time_assembly: float = 0.0
-    reused: int = 0  # modified-Newton steps in residual floors (SolverOptions.tail_reuse)
     time_solve: float = 0.0
     # Pardiso's work: analyses, factorisations, frozen-factorisation GMRES solves, their
     # iterations and failed attempts (LinearSolver.stats)
