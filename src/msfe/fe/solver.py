@@ -235,23 +235,19 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                    and not (reused and nu_ >= last_nu))  # a reused step that did not help
         last_nu = nu_
         reused = False
-        if stalled and not updated:
-            # a modified-Newton step with the last factorisation: in the floor the full
-            # step is cut back by the line search whatever the tangent, so a fresh one
-            # (evaluation, reduction, factorisation) buys little
+        floor = stalled and not updated
+        if floor or (updated and opt.reuse_after_update):
+            # a modified-Newton step with the last factorisation. In a floor the full step
+            # is cut back by the line search whatever the tangent, so a fresh one
+            # (evaluation, reduction, factorisation) buys little; after a multiplier update
+            # that moved the residual past the tolerance the multipliers barely change the
+            # tangent (then full Newton again)
             t0 = _time.perf_counter()
             dx = lin.resolve(-R)
             summary.time_solve += _time.perf_counter() - t0
-            reused = dx is not None
+            reused = floor and dx is not None
             n_reused += reused
             summary.reused += reused
-        if updated and opt.reuse_after_update:
-            # a multiplier update moved the residual past the tolerance: first a modified-
-            # Newton step with the last factorisation (the multipliers barely change the
-            # tangent), then full Newton again
-            t0 = _time.perf_counter()
-            dx = lin.resolve(-R)
-            summary.time_solve += _time.perf_counter() - t0
         if dx is None:
             t0 = _time.perf_counter()
             if R_raw is None:  # a residual-only evaluation (after a multiplier update or
