@@ -284,6 +284,78 @@ def test_tail_reuse_steps_with_the_last_factorisation_in_a_residual_floor(tmp_pa
     assert np.abs(x1 - x0).max() < 1e-6 and np.abs(x1 - u0).max() < 1e-3
 
 
+def _jump_cube(tmp_path, **options):
+    """The squashed cube of the tail_reuse test, its equilibrium without the jump, and the
+    jump interaction at one lateral DOF there."""
+    from msfe.fe.model import SolverOptions
+
+    mesh = structured_box(2, 2, 2, (1.0, 1.0, 1.0))
+    opt = dict(rtol=1e-10, rtol_late=5e-3, force_scale="load", etol=None, dtol=None,
+               max_iter=30)
+    opt.update(options)
+    base = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                 prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                             Prescribed("zmin", "uz"), Prescribed("zmax", "uz", -0.3, ramp(0.0, 1.0))],
+                 steps=[Step("squash", 1.0, 1.0, dt_min=0.6)], options=SolverOptions(**opt))
+    solve(base, str(tmp_path / "plain.h5"))
+    u0 = read_results(tmp_path / "plain.h5")["u"][-1]
+    node = int(np.argmin(np.linalg.norm(mesh.nodes - [1.0, 1.0, 0.5], axis=1)))
+    return base, _ForceJump(3 * node, u0[node, 0], 1e-3)
+
+
+def test_late_on_stall_accepts_a_floor_below_the_alternative_tolerance_when_it_stalls(tmp_path):
+    """SolverOptions.late_on_stall: a residual below the alternative tolerance whose last
+    two steps each lowered it by < 30 % is accepted there, not at late_iters. In the force
+    jump's floor the run with it follows the same iterates as the run without it and
+    stops at the first iterate that meets the rule; with no floor (quadratic convergence)
+    it changes nothing."""
+    from dataclasses import replace
+
+    from msfe.fe.solver import TAIL_RATIO
+
+    base, jump = _jump_cube(tmp_path)
+    quad = solve(replace(base, options=replace(base.options, late_on_stall=True)),
+                 str(tmp_path / "quad.h5"))
+    assert quad.iterations == 3 and not quad.logs[-1].late
+    runs = {}
+    for stall in (False, True):
+        m = replace(base, interactions=[jump], options=replace(base.options, late_on_stall=stall))
+        runs[stall] = solve(m, str(tmp_path / f"stall{stall}.h5")).logs[-1]
+    r0 = [r[0] for r in runs[False].residuals]
+    r1 = [r[0] for r in runs[True].residuals]
+    assert runs[False].late and len(r0) == 10  # after late_iters = 9
+    tol = runs[True].tol[0]
+    first = next(i for i in range(2, len(r0)) if r0[i] <= tol and r0[i - 1] > TAIL_RATIO * r0[i - 2]
+                 and r0[i] > TAIL_RATIO * r0[i - 1])
+    assert first < 9 and runs[True].late and runs[True].converged
+    assert r1 == pytest.approx(r0[: first + 1], rel=1e-9)
+    assert min(r1) > 1e-3  # still the floor, never below the jump
+
+
+def test_forecast_ends_a_solve_that_would_not_converge_within_max_iter(tmp_path):
+    """SolverOptions.forecast (Abaqus's I_R / I_C check): a floor above the alternative
+    tolerance (the jump of 1e-3 N against 1e-5 of the load) is given up after
+    FORECAST_AFTER iterations instead of max_iter = 30, with the rate in the diagnosis;
+    the run without it spends the whole 30 on each attempt."""
+    from dataclasses import replace
+
+    from msfe.fe.solver import FORECAST_AFTER
+
+    base, jump = _jump_cube(tmp_path, rtol_late=1e-5)
+    out = {}
+    for fc in (False, True):
+        m = replace(base, interactions=[jump], options=replace(base.options, forecast=fc))
+        with pytest.raises(ConvergenceError) as err:
+            solve(m, str(tmp_path / f"fc{fc}.h5"))
+        out[fc] = err.value.summary
+    lg0, lg1 = out[False].logs[-1], out[True].logs[-1]
+    assert len(lg0.residuals) - 1 == 30 and "no convergence in 30 iterations" in lg0.reason
+    assert len(lg1.residuals) - 1 == FORECAST_AFTER
+    assert "per iteration" in lg1.reason and "within 30 iterations" in lg1.reason
+    assert r"largest residual at DOFs" in lg1.reason
+    assert out[True].iterations < out[False].iterations / 2
+
+
 def test_load_force_scale_judges_forces_against_the_load_carried(tmp_path):
     """SolverOptions(force_scale="load"): the force tolerance is rtol times the sum of the
     force reactions' magnitudes at the iterate judged, not the first residual (a poor

@@ -28,6 +28,9 @@ log = logging.getLogger("msfe.fe")
 
 
 TAIL_RATIO, TAIL_BAND = 0.7, 10.0  # SolverOptions.tail_reuse: see _iterate
+# SolverOptions.forecast: judged from this many iterations of one solve on (Abaqus's
+# I_R = 8), over the mean rate of the last FORECAST_SPAN
+FORECAST_AFTER, FORECAST_SPAN = 8, 4
 AUGMENT_BUDGET = 4  # all Newton solves of one increment together: at most this many max_iter
 
 
@@ -159,6 +162,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # the last step's line search backtracked, its residual fell by less than TAIL_RATIO
     # and it is within TAIL_BAND of the alternative tolerance
     last_s, last_nu, reused, n_reused = 1.0, None, False, 0
+    slow = None  # why the forecast (SolverOptions.forecast) ended the solve
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
         if ev_next is not None:
@@ -195,9 +199,16 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         tol_main = tol0 if opt.force_scale == "residual" else \
             (max(opt.rtol * load, opt.atol_u), tol0[1])
         tol = tol_main
-        if opt.rtol_late is not None and (late or it - it_aug >= opt.late_iters):
-            tol = (max(opt.rtol_late * load, tol[0]), tol[1])
-            late = True
+        stall = False
+        if opt.rtol_late is not None:
+            tol_alt = (max(opt.rtol_late * load, tol[0]), tol[1])
+            # a floor below the alternative tolerance (SolverOptions.late_on_stall)
+            stall = (opt.late_on_stall and it - it_aug >= 2 and nu_ <= tol_alt[0]
+                     and res[-2][0] > TAIL_RATIO * res[-3][0] and nu_ > TAIL_RATIO * res[-2][0])
+            if late or it - it_aug >= opt.late_iters:
+                late = True
+            if late or stall:  # a stall ends the solve here or leaves the rule as it was
+                tol = tol_alt
         ok = nu_ <= tol[0] and np_ <= tol[1]
         if ok and last_dx is not None:
             if opt.etol is not None and last_energy > opt.etol * e0:
@@ -224,10 +235,18 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             # flagged only where the alternative tolerance let it pass
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
-                                                         late=late and nu_ > tol_main[0],
+                                                         late=(late or stall) and nu_ > tol_main[0],
                                                          reused=n_reused)
         if it - it_aug == opt.max_iter or it == max_total:
             break
+        if opt.forecast and opt.rtol_late is not None and it - it_aug >= FORECAST_AFTER:
+            rate = (nu_ / res[it - FORECAST_SPAN][0]) ** (1.0 / FORECAST_SPAN)
+            need = np.inf if rate >= 1.0 else np.log(tol_alt[0] / nu_) / np.log(rate)
+            if it - it_aug + need > opt.max_iter:
+                slow = (f"the residual {nu_:.3g} N falls by {100 * (1 - rate):.3g} % per "
+                        f"iteration (over the last {FORECAST_SPAN}) and would not reach "
+                        f"{tol_alt[0]:.3g} N within {opt.max_iter} iterations")
+                break
         dx = None
         stalled = (opt.tail_reuse and opt.rtol_late is not None and last_nu is not None
                    and last_s < 1.0 and nu_ > TAIL_RATIO * last_nu
@@ -281,7 +300,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         x = x_next if ev_next is not None else x + s * dx
     worst = np.argsort(-np.abs(R))[:5]
     return False, x, ev, None, IncrementLog(
-        step, t, dt, res, False, f"no convergence in {it - it_aug} iterations"
+        step, t, dt, res, False, (slow or f"no convergence in {it - it_aug} iterations")
         + (f" (after {it_aug} iterations with multiplier updates)" if it_aug else "")
         + f"; largest residual at DOFs {_dof_names(system, worst)}"
     )

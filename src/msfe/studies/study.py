@@ -47,7 +47,8 @@ source, function, file contents and options is reused instead of remade.
 
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
-frames_per_increment; dt_min (s, every step); max_iter, linear_solver (solver options);
+frames_per_increment; dt_min (s, every step); max_iter, linear_solver, late_on_stall,
+forecast (solver options);
 xdmf_every; contact_blend (the knee's contact pairs, Contact.blend).
 
 Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
@@ -78,6 +79,10 @@ OPTIONS = {  # key -> (type, meaning)
     "dt_min": (float, "smallest time step of every step, s (default: the solver's)"),
     "max_iter": (int, "Newton iterations per increment before a cut-back"),
     "linear_solver": (str, "auto | pardiso | superlu | amg"),
+    "late_on_stall": (bool, "accept a stalled residual below the alternative tolerance at "
+                            "once (SolverOptions.late_on_stall, default false)"),
+    "forecast": (bool, "give up a Newton solve whose rate of convergence will not reach "
+                       "the tolerance within max_iter (SolverOptions.forecast, default false)"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
     "contact_blend": (float, "blend of contact tractions across master facet edges, 0 "
                              "(off, default) or 0.05-0.99 (docs/theory.md C22)"),
@@ -464,7 +469,8 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
     from msfe.studies.trial import TrialSpec
 
     o = study.options
-    solver = {k: o[k] for k in ("max_iter", "linear_solver") if k in o}
+    solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast")
+              if k in o}
     specs = []
     for sub in study.subjects:
         for t in sub.trials:
