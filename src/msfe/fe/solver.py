@@ -199,15 +199,14 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         tol_main = tol0 if opt.force_scale == "residual" else \
             (max(opt.rtol * load, opt.atol_u), tol0[1])
         tol = tol_main
-        stall = False
+        stall_below = False  # a floor below the alternative tolerance (late_on_stall)
         if opt.rtol_late is not None:
             tol_alt = (max(opt.rtol_late * load, tol[0]), tol[1])
-            # a floor below the alternative tolerance (SolverOptions.late_on_stall)
-            stall = (opt.late_on_stall and it - it_aug >= 2 and nu_ <= tol_alt[0]
-                     and res[-2][0] > TAIL_RATIO * res[-3][0] and nu_ > TAIL_RATIO * res[-2][0])
-            if late or it - it_aug >= opt.late_iters:
-                late = True
-            if late or stall:  # a stall ends the solve here or leaves the rule as it was
+            stall_below = (opt.late_on_stall and it - it_aug >= 2 and nu_ <= tol_alt[0]
+                           and res[-2][0] > TAIL_RATIO * res[-3][0]
+                           and nu_ > TAIL_RATIO * res[-2][0])
+            late = late or it - it_aug >= opt.late_iters
+            if late or stall_below:  # a stall ends the solve here, or nothing changes
                 tol = tol_alt
         ok = nu_ <= tol[0] and np_ <= tol[1]
         if ok and last_dx is not None:
@@ -235,7 +234,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             # flagged only where the alternative tolerance let it pass
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
-                                                         late=(late or stall) and nu_ > tol_main[0],
+                                                         late=(late or stall_below) and nu_ > tol_main[0],
                                                          reused=n_reused)
         if it - it_aug == opt.max_iter or it == max_total:
             break
