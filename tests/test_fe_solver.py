@@ -243,7 +243,7 @@ class _ForceJump:
 @pytest.mark.skipif(not pardiso_available(), reason="reuses Pardiso's factorisation")
 def test_tail_reuse_steps_with_the_last_factorisation_in_a_residual_floor(tmp_path):
     """SolverOptions.tail_reuse: in a residual floor (line search backtracking, residual
-    falling by < 30 %, within 10x the alternative tolerance) Newton steps with the last
+    falling by < 30 %, within 30x the alternative tolerance) Newton steps with the last
     factorisation. A squashed cube with a force jump at the equilibrium of one lateral
     DOF: with and without the reuse the increment is accepted at the alternative
     tolerance after late_iters iterations with the same residuals and state, the reuse

@@ -240,7 +240,7 @@ class SolverOptions:
     # modified-Newton step with the last factorisation instead of a new tangent
     reuse_after_update: bool = False
     # in a residual floor (the last line search backtracked, the residual fell by < 30 %
-    # and is within 10x the alternative tolerance rtol_late), step with the last
+    # and is within solver.TAIL_BAND = 30x the alternative tolerance rtol_late), step with the last
     # factorisation instead of a new tangent; a reused step that does not lower the
     # residual is followed by a fresh one
     tail_reuse: bool = False

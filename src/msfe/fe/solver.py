@@ -27,7 +27,7 @@ from msfe.fe.system import System
 log = logging.getLogger("msfe.fe")
 
 
-TAIL_RATIO, TAIL_BAND = 0.7, 10.0  # SolverOptions.tail_reuse: see _iterate
+TAIL_RATIO, TAIL_BAND = 0.7, 30.0  # SolverOptions.tail_reuse: see _iterate
 # SolverOptions.forecast: judged from this many iterations of one solve on (Abaqus's
 # I_R = 8), over the mean rate of the last FORECAST_SPAN
 FORECAST_AFTER, FORECAST_SPAN = 8, 4

@@ -95,9 +95,11 @@ CONTACT_SMOOTH = 1e-3
 # 0.2 % of the converged updates (docs/theory.md part H, section 5). augment_at and
 # reuse_after_update then do not act; they are kept for a knee run without the lag
 # tail_reuse: in a facet-switch floor (line search backtracking, residual falling < 30 %,
-# within 10x the alternative tolerance) Newton steps with the last factorisation (theory
-# section 4): coarse full stance 716 -> 630 factorisations for 731 instead of 716 steps,
-# 411 -> 325 s in the same (slow) hour; paper-sized knee, first 25 min: 34 of 279 steps
+# within 30x the alternative tolerance, solver.TAIL_BAND) Newton steps with the last
+# factorisation (theory section 4): coarse full stance 716 -> 630 factorisations for 731
+# instead of 716 steps, 411 -> 325 s in the same (slow) hour with a 10x band; the 30x band
+# a further 611 / 681 / 681 -> 583 / 594 / 666 in three runs (rtol 0.9 / 1.0 / 1.2e-4);
+# paper-sized knee, first 25 min: 34 of 279 steps (10x)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True, augment_at=10.0,
                              reuse_after_update=True, lagged_augment=True, tail_reuse=True)
