@@ -250,24 +250,14 @@ def test_tail_reuse_steps_with_the_last_factorisation_in_a_residual_floor(tmp_pa
     with fewer factorisations; without the jump (quadratic convergence) nothing is reused."""
     from dataclasses import replace
 
-    from msfe.fe.model import SolverOptions
-
-    mesh = structured_box(2, 2, 2, (1.0, 1.0, 1.0))
-    base = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-                 prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
-                             Prescribed("zmin", "uz"), Prescribed("zmax", "uz", -0.3, ramp(0.0, 1.0))],
-                 steps=[Step("squash", 1.0, 1.0)],
-                 options=SolverOptions(rtol=1e-10, rtol_late=5e-3, force_scale="load", etol=None,
-                                       dtol=None, linear_solver="pardiso", max_iter=30))
+    base, jump = _jump_cube(tmp_path, linear_solver="pardiso")
     plain = solve(replace(base, options=replace(base.options, tail_reuse=True)),
-                  str(tmp_path / "plain.h5"))
+                  str(tmp_path / "plain_reuse.h5"))
     assert plain.reused == 0 and plain.iterations == 3
-    u0 = read_results(tmp_path / "plain.h5")["u"][-1]
-    node = int(np.argmin(np.linalg.norm(mesh.nodes - [1.0, 1.0, 0.5], axis=1)))
+    u0 = read_results(tmp_path / "plain_reuse.h5")["u"][-1]
     runs = {}
     for tail in (False, True):
-        m = replace(base, interactions=[_ForceJump(3 * node, u0[node, 0], 1e-3)],
-                    options=replace(base.options, tail_reuse=tail))
+        m = replace(base, interactions=[jump], options=replace(base.options, tail_reuse=tail))
         lines = []
         s = solve(m, str(tmp_path / f"jump{tail}.h5"), progress=lines.append)
         assert (f"({s.reused} with the last factorisation)" in lines[-1]) == tail
@@ -285,8 +275,8 @@ def test_tail_reuse_steps_with_the_last_factorisation_in_a_residual_floor(tmp_pa
 
 
 def _jump_cube(tmp_path, **options):
-    """The squashed cube of the tail_reuse test, its equilibrium without the jump, and the
-    jump interaction at one lateral DOF there."""
+    """A squashed cube with the residual-floor options (rtol_late, load scale) and the
+    force jump (1e-3 N) at one lateral DOF's equilibrium without it: (model, jump)."""
     from msfe.fe.model import SolverOptions
 
     mesh = structured_box(2, 2, 2, (1.0, 1.0, 1.0))

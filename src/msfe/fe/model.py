@@ -240,9 +240,9 @@ class SolverOptions:
     # modified-Newton step with the last factorisation instead of a new tangent
     reuse_after_update: bool = False
     # in a residual floor (the last line search backtracked, the residual fell by < 30 %
-    # and is within solver.TAIL_BAND = 30x the alternative tolerance rtol_late), step with the last
-    # factorisation instead of a new tangent; a reused step that does not lower the
-    # residual is followed by a fresh one
+    # and is within solver.TAIL_BAND = 30x the alternative tolerance rtol_late), step with
+    # the last factorisation instead of a new tangent; a reused step that does not lower
+    # the residual is followed by a fresh one
     tail_reuse: bool = False
     # lagged augmentation: an increment converges with the multipliers it starts with, and
     # the augmented-Lagrangian interactions update them once after it is accepted (and
