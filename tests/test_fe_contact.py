@@ -363,6 +363,8 @@ def test_several_pairs_in_one_model(tmp_path):
         # 2 %: the patch-test accuracy of 4 x 4 Gauss points is V11's business (1 % there);
         # here the middle block takes non-matching loads on both faces (measured 1.1 %)
         assert np.abs(out["pressure"][-1] / 0.2 - 1).max() < 0.02, name
+        if name != "flat":  # the master's side of the same contact (C23)
+            assert np.abs(out["master_pressure"][-1] / 0.2 - 1).max() < 0.02, name
         assert np.isclose(out["force"][-1][2], 0.2, rtol=1e-6), name
         assert np.isclose(out["area"][-1][0], 1.0), name
 
@@ -414,6 +416,15 @@ def test_area_threshold_and_pressure_rows_untouched():
     x[3 * top + 2] = -0.02
     out = c.output(system, x)
     assert np.allclose(out["pressure"], 0.02) and np.isclose(out["area"][0], 0.36)
+    # the master's nodal pressures carry the slave's force (0.02 MPa on 0.36 mm^2): the
+    # 0.6 x 0.6 footprint covers the middle facet and part of each outer one, so the four
+    # inner master nodes take more than the corners
+    pm = out["master_pressure"]
+    assert np.isclose(pm @ c.master_area, 0.02 * 0.36, rtol=1e-12) and np.all(pm > 0)
+    xm = mesh.nodes[c.master_nodes]
+    inner = (np.abs(xm[:, :2] - 0.5) < 0.2).all(axis=1)
+    corner = (np.abs(xm[:, :2] - 0.5) > 0.49).all(axis=1)
+    assert inner.sum() == 4 and corner.sum() == 4 and pm[inner].min() > 2 * pm[corner].max()
     con = c.evaluate(system, x, 1.0, True)
     nu = 3 * mesh.n_nodes
     assert len(con.R_idx) and con.R_idx.max() < nu and con.K_rows.max() < nu and con.K_cols.max() < nu

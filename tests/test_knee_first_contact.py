@@ -97,7 +97,7 @@ def test_light_contact_step_converges(knee, loads, tmp_path):
     inter = res["interactions"]
     # contact in both tibial compartments (femur or meniscus on the tibial cartilage)
     for side in ("medial", "lateral"):
-        f = inter[f"tf_{side}"]["force"][k] + inter[f"mt_{side}"]["force"][k]
+        f = inter[f"tf_{side}"]["force"][k] - inter[f"mt_{side}"]["force"][k]  # on the tibia
         area = inter[f"tf_{side}"]["area"][k][0] + inter[f"mt_{side}"]["area"][k][0]
         assert f[1] < -20.0 and area > 10.0, side  # the tibia is pushed down (-y)
     # femur: applied load (the light force; the counter-loads have faded) + ligaments +
@@ -114,15 +114,16 @@ def test_light_contact_step_converges(knee, loads, tmp_path):
     assert np.linalg.norm(fem["load"][k][:3] + F_lig + F_con) < 0.02 * total
     # tibia: its bone reactions balance the contact forces on its two cartilage layers
     R_tib = res["reaction"][k][res["node_sets"]["tibial_bone"], :3].sum(axis=0)
-    F_tib = sum(inter[p]["force"][k] for p in ("tf_medial", "tf_lateral", "mt_medial",
-                                                 "mt_lateral"))
+    # (the tibia is the master of the meniscotibial pairs: it takes minus their force)
+    F_tib = sum(inter[p]["force"][k] for p in ("tf_medial", "tf_lateral")) - \
+        sum(inter[p]["force"][k] for p in ("mt_medial", "mt_lateral"))
     assert np.linalg.norm(R_tib + F_tib) < 0.01 * np.linalg.norm(F_tib)
-    # menisci: femoral contact + tibial contact (the meniscus is the master there) + horns
+    # menisci: femoral contact + tibial contact (the meniscus is the slave of both) + horns
     N = inter["ligaments"]["force"][k]
     x = res["mesh"]["nodes"] + res["u"][k]
     for side in ("medial", "lateral"):
         i = len(knee.ligaments)  # the horn springs follow the ligaments, node by node
-        F = inter[f"fm_{side}"]["force"][k] - inter[f"mt_{side}"]["force"][k]
+        F = inter[f"fm_{side}"]["force"][k] + inter[f"mt_{side}"]["force"][k]
         scale = np.linalg.norm(inter[f"fm_{side}"]["force"][k]) + 1.0
         for hname, h in knee.meniscal_horns.items():
             for nid in knee.mesh.node_sets[h["node_set"]]:

@@ -42,9 +42,11 @@ def test_table2_percent_change(tmp_path):
         table2(v, "wedge")
 
 
-def test_tibial_metrics_on_a_uniform_contact_patch(tmp_path):
-    """Two stacked blocks (y up, the lower one playing the tibial cartilage, slave of the
-    contact) under a uniform pressure: every metric has its closed-form value."""
+@pytest.mark.parametrize("tibia", ["slave", "master"])
+def test_tibial_metrics_on_a_uniform_contact_patch(tmp_path, tibia):
+    """Two stacked blocks (y up, the lower one playing the tibial cartilage, the slave or
+    the master of the contact) under a uniform pressure: every metric has its closed-form
+    value."""
     from msfe.fe.contact import Contact
     from msfe.fe.model import Block, Model, Prescribed, Pressure, SolverOptions, Step
     from msfe.fe.solver import solve
@@ -60,10 +62,15 @@ def test_tibial_metrics_on_a_uniform_contact_patch(tmp_path):
                           Prescribed("bottom.ymin", "uz"), Prescribed("top.xmin", "ux"),
                           Prescribed("top.ymin", "uz")],
               pressures=[Pressure("top.zmax", P, follower=False)],
-              interactions=[Contact("tf", slave="bottom.zmax", master="top.zmin", n_gauss=6)],
+              interactions=[Contact("tf", slave="bottom.zmax", master="top.zmin", n_gauss=6)
+                            if tibia == "slave" else
+                            Contact("tf", slave="top.zmin", master="bottom.zmax", n_gauss=6)],
               steps=[Step("load", 1.0, 1.0)], options=SolverOptions(max_iter=40))
     solve(m, str(tmp_path / "r.h5"))
-    c = Compartment("medial", "tib", "bottom.zmax", "bottom.zmin", ["tf"], thickness=h)
+    c = Compartment("medial", "tib", "bottom.zmax", "bottom.zmin", ["tf"], thickness=h) \
+        if tibia == "slave" else \
+        Compartment("medial", "tib", "bottom.zmax", "bottom.zmin", [], thickness=h,
+                    master_pairs=("tf",))
     met = tibial_metrics(tmp_path / "r.h5", [c])["medial"]
     assert met["reaction_y"][-1] == pytest.approx(P * 1.0, rel=1e-6)  # load through the support
     assert met["mean_pressure"][-1] == pytest.approx(P, rel=0.02)
@@ -71,14 +78,19 @@ def test_tibial_metrics_on_a_uniform_contact_patch(tmp_path):
     # overshoots by ~2 % at the corner nodes of this coarse patch
     from msfe.fe.results import read_results
 
-    raw = read_results(tmp_path / "r.h5")["interactions"]["tf"]["pressure"][-1]
+    raw = read_results(tmp_path / "r.h5")["interactions"]["tf"][
+        "pressure" if tibia == "slave" else "master_pressure"][-1]
     assert met["peak_pressure"][-1] == raw.max()
     assert met["peak_pressure"][-1] == pytest.approx(P, rel=0.03)
     assert met["contact_area"][-1] == pytest.approx(1.0, rel=1e-9)
     # uniaxial stress in the lower block: compression P h / E of its 0.5 mm, lateral nu P / E
-    assert met["deformation_pct"][-1] == pytest.approx(100 * P / E, rel=0.02)
+    # (as the master, the block takes the 3 x 5 slave's point forces on its 4 x 4 facets,
+    # not a uniform traction: its largest compression and strain are 2.5 and 3.1 % above
+    # the uniform ones, measured)
+    extra = 0.0 if tibia == "slave" else 0.02
+    assert met["deformation_pct"][-1] == pytest.approx(100 * P / E, rel=0.02 + extra)
     # max over Gauss points: the same ~2 % corner non-uniformity of the penalty pressure
-    assert met["max_principal_strain"][-1] == pytest.approx(nu * P / E, rel=0.03)
+    assert met["max_principal_strain"][-1] == pytest.approx(nu * P / E, rel=0.03 + extra)
     assert abs(met["max_principal_stress"][-1]) < 0.02 * P
     assert np.isnan(met["max_fibril_strain"]).all()  # an elastic block has no fibrils
 

@@ -996,6 +996,11 @@ class Contact:
                 f"node(s) (e.g. node {int(shared[0])}); contact surfaces belong to separate "
                 "bodies: split the nodes (or use a tie / one mesh instead of contact)")
         self.fm = np.ascontiguousarray(fm)
+        # the master's nodes and reference tributary areas, for its pressure output
+        mnodes, mlocal = np.unique(fm, return_inverse=True)
+        self.master_nodes, self._mlocal = mnodes, np.ascontiguousarray(mlocal.reshape(fm.shape))
+        wm, _ = face_areas_and_normals(X[fm])
+        self.master_area = np.bincount(self._mlocal.ravel(), wm.ravel(), minlength=len(mnodes))
         self._fadj = facet_neighbours(self.fm)
         self._fadj0 = np.zeros((len(self.fm), 0), np.int64)  # no blend: one facet per point
         edges = X[fm] - X[np.roll(fm, -1, axis=1)]
@@ -1278,12 +1283,29 @@ class Contact:
         c = self.evaluate(system, x, getattr(self, "_t", 0.0), False)
         on_slave = np.isin(c.R_idx // 3, self.slave_nodes)
         force = -np.bincount(c.R_idx[on_slave] % 3, c.R_val[on_slave], minlength=3)
-        return {
+        out = {
             "gap": np.where(np.isfinite(g), g, np.nan),
             "pressure": p,
             "force": force,
             "area": np.array([float(self.area[p > AREA_THRESHOLD].sum())]),
         }
+        if not self.rigid:
+            out["master_pressure"] = self._master_pressure(system, x, c)
+        return out
+
+    def _master_pressure(self, system, x, c) -> np.ndarray:
+        """Pressure on the master per master node (np.unique(master face nodes) order): the
+        contact force the points put on the node (their residual there, p A N_b n summed)
+        along its outward normal, over its reference tributary area (theory C23), so a
+        surface that is a master carries the same nodal pressure as a slave would."""
+        nm = len(self.master_nodes)
+        node = c.R_idx // 3
+        pos = np.searchsorted(self.master_nodes, node)
+        on = (pos < nm) & (self.master_nodes[np.minimum(pos, nm - 1)] == node)
+        f = np.zeros((nm, 3))
+        np.add.at(f, (pos[on], c.R_idx[on] % 3), c.R_val[on])
+        nrm = nodal_normals(self._coords(system, x), self.fm, self._mlocal, nm)
+        return np.einsum("ij,ij->i", f, nrm) / self.master_area
 
     def get_state(self) -> dict:
         if self.tied:

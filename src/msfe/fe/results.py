@@ -187,6 +187,11 @@ class ResultsWriter:
                     name = f"interactions/{inter.name}/{k}"
                     if name not in self._handles and name not in f:
                         _ext(f, name, np.shape(v))
+                        # a contact pair's sides, so that post-processing reads each
+                        # surface's pressure from the right series (slave or master)
+                        for side in ("slave", "master"):
+                            if isinstance(getattr(inter, side, None), str):
+                                f[f"interactions/{inter.name}"].attrs[side] = getattr(inter, side)
                     _push(get(name), v)
             if hasattr(inter, "get_state"):
                 for k, v in inter.get_state().items():

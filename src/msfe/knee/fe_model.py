@@ -136,14 +136,20 @@ ELASTIC_ASSUMED = {
 # condylar zones end where the trochlea begins (theta_notch_deg), and a meniscus or tibial
 # point that reaches past that line (near extension, or with the femur slid forward) must
 # still meet cartilage; with the condyles alone as masters the trochlea went into the
-# anterior menisci unseen (docs/theory.md part H section 5)
+# anterior menisci unseen (docs/theory.md part H section 5). Between meniscus and tibia
+# the meniscus is the slave and the tibial plateau, the larger and flatter surface, the
+# master: with the tibia as slave its points sat under the meniscus's inner rim, where the
+# master ends (the rim fade C20) and its facets fold, and Newton stalled there at 1-6 N
+# (coarse full stance, three paths: 660 / 614 / 572 Newton steps and 1 / 0 / 0 cut-backs
+# against 684 / 774 / 802 and 1 / 3 / 3); the tibia's pressure under the menisci is the
+# master's side of those pairs (Contact output "master_pressure", theory C23)
 CONTACT_PAIRS = (  # name, slave, master
     ("tf_medial", "tibial_articular_medial", "femoral_articular"),
     ("tf_lateral", "tibial_articular_lateral", "femoral_articular"),
     ("fm_medial", "meniscus_medial_femoral", "femoral_articular"),
     ("fm_lateral", "meniscus_lateral_femoral", "femoral_articular"),
-    ("mt_medial", "tibial_articular_medial", "meniscus_medial_tibial"),
-    ("mt_lateral", "tibial_articular_lateral", "meniscus_lateral_tibial"),
+    ("mt_medial", "meniscus_medial_tibial", "tibial_articular_medial"),
+    ("mt_lateral", "meniscus_lateral_tibial", "tibial_articular_lateral"),
     ("pf", "patellar_articular", "femoral_articular_trochlea"),
 )
 

@@ -28,14 +28,16 @@ SIDES = ("medial", "lateral")
 
 def tibial_compartments(thickness: dict, pairs) -> list[Compartment]:
     """The knee's two tibial compartments (msfe.knee.build names) with the contact pairs
-    whose slave is their articular surface; thickness: KneeModel.thickness (mean used)."""
+    (name, slave, master) whose slave or master is their articular surface; thickness:
+    KneeModel.thickness (mean used)."""
     out = []
     for side in SIDES:
         surf = f"tibial_articular_{side}"
         out.append(Compartment(
             side, f"tibial_cartilage_{side}", surf, f"tibial_bone_{side}",
             [name for name, slave, _ in pairs if slave == surf],
-            thickness=float(thickness[f"tibial_cartilage_{side}"]["mean"])))
+            thickness=float(thickness[f"tibial_cartilage_{side}"]["mean"]),
+            master_pairs=tuple(name for name, _, master in pairs if master == surf)))
     return out
 
 

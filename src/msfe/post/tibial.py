@@ -2,9 +2,10 @@
 
 Per increment and tibial compartment (medial, lateral):
 - peak and mean contact pressure over the tibial articular nodes (mean weighted by the
-  tributary areas of the nodes with p > 0.01 MPa), contact area (tributary area of those nodes), from the contact pairs in
-  which the tibial surface is the slave (results /interactions/<pair>/pressure, one value
-  per slave node in np.unique(face nodes) order);
+  tributary areas of the nodes with p > 0.01 MPa), contact area (tributary area of those
+  nodes), the largest over the contact pairs in which the tibial surface is the slave
+  (results /interactions/<pair>/pressure) or the master (/master_pressure), one value per
+  node in np.unique(face nodes) order;
 - maximum principal stress and strain in the tibial cartilage (Gauss points; Cauchy stress
   of the solid minus p, Green-Lagrange strain), fluid pressure at the tibial surface;
 - the largest primary-fibril log strain at the tibial surface: ln sqrt(1 + 2 a.E.a) of each
@@ -35,10 +36,11 @@ CONTACT_THRESHOLD = 0.01  # MPa, as in the paper
 class Compartment:
     name: str  # "medial" / "lateral"
     block: str  # element block of the tibial cartilage
-    surface: str  # tibial articular surface (slave of the pairs)
+    surface: str  # tibial articular surface
     bone_nodes: str  # node set fixed to the tibia
     pairs: list[str]  # contact pairs with `surface` as slave
     thickness: float  # resting thickness (mm), for deformation in %
+    master_pairs: tuple[str, ...] = ()  # contact pairs with `surface` as master
 
 
 def principal(voigt: np.ndarray) -> np.ndarray:
@@ -149,12 +151,13 @@ def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
             faces = elements[s[:, 0][:, None], hex8.FACES[s[:, 1]]]
             ids, area = node_areas(nodes, faces)
             _, nrm = normals(nodes, faces)
-            # contact pressure: the largest over the pairs sharing this slave surface
+            # contact pressure: the largest over the pairs this surface is a side of
             p = np.zeros((n, len(ids)))
-            for pair in c.pairs:
-                g = f.get(f"interactions/{pair}/pressure")
+            for pair, key in [(q, "pressure") for q in c.pairs] + \
+                    [(q, "master_pressure") for q in c.master_pairs]:
+                g = f.get(f"interactions/{pair}/{key}")
                 if g is None:
-                    raise KeyError(f"{results_path}: no contact output for pair {pair!r}")
+                    raise KeyError(f"{results_path}: no contact output {key!r} for pair {pair!r}")
                 p = np.maximum(p, g[()])
             on = p > CONTACT_THRESHOLD
             m = {

@@ -245,10 +245,13 @@ def post_trial(res, out, thickness: dict, loads, t_stance0: float, title: str = 
     xdmf = export_xdmf(res, out / XDMF_FILE, every=max(1, xdmf_every))
     files = {"results": str(res), "xdmf": str(xdmf)}
     with h5py.File(res, "r") as f:
-        pairs = [p for p in CONTACT_PAIRS if f"interactions/{p[0]}/pressure" in f]
+        # each pair's sides as the results file records them (else the knee's own)
+        pairs = [(n, f[f"interactions/{n}"].attrs.get("slave", s),
+                  f[f"interactions/{n}"].attrs.get("master", m))
+                 for n, s, m in CONTACT_PAIRS if f"interactions/{n}/pressure" in f]
         nodes = f["mesh/nodes"][()]
         comps = [c for c in tibial_compartments(thickness, pairs)
-                 if f"mesh/surfaces/{c.surface}" in f and c.pairs]
+                 if f"mesh/surfaces/{c.surface}" in f and (c.pairs or c.master_pairs)]
     if not comps:
         raise KeyError(f"{res}: no tibial articular surface with contact output")
     m = stance_metrics(res, comps, loads, t_stance0)
