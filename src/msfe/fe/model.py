@@ -220,15 +220,15 @@ class SolverOptions:
     # the last two steps each lowered it by < 30 % (solver.TAIL_RATIO). Such a residual is
     # at a floor (a contact point switching facets) and the iterations up to late_iters
     # move it by little (the coarse knee: 24 of 94 stance increments waited at 0.2-1.2 N
-    # for their 9th iteration); above the alternative tolerance nothing changes. Off for
-    # the knee: its full stance took as many steps with it (docs/theory.md section 4)
+    # for their 9th iteration); above the alternative tolerance nothing changes. On for
+    # the knee since its meniscotibial floors went (docs/theory.md section 4)
     late_on_stall: bool = False
     # abandon a solve early whose rate of convergence says it will not reach the
     # alternative tolerance within max_iter (Abaqus's I_R / I_C check): from
     # solver.FORECAST_AFTER iterations on, the residual's mean rate over the last
     # solver.FORECAST_SPAN iterations projects the iterations still needed; a facet
     # switch that flips at every step (2.1-2.2 N for 20 iterations) then costs 8 instead
-    # of max_iter before the retry or the cut-back. Off for the knee (as late_on_stall)
+    # of max_iter before the retry or the cut-back. Off for the knee (neutral, session 18)
     forecast: bool = False
     # augmented-Lagrangian multiplier updates may be made once the residual is below
     # augment_at times the tolerance (1: only at a converged state). An update moves the

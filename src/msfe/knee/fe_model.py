@@ -100,9 +100,16 @@ CONTACT_SMOOTH = 1e-3
 # instead of 716 steps, 411 -> 325 s in the same (slow) hour with a 10x band; the 30x band
 # a further 611 / 681 / 681 -> 583 / 594 / 666 in three runs (rtol 0.9 / 1.0 / 1.2e-4);
 # paper-sized knee, first 25 min: 34 of 279 steps (10x)
+# late_on_stall: a residual below the alternative tolerance that fell by < 30 % twice is
+# accepted there, not at the 9th iteration. With the meniscus slave of the meniscotibial
+# pairs the floors left are mostly below that tolerance (29 of 90 coarse stance increments
+# waited for their 9th iteration): three coarse paths (rtol 0.9 / 1.0 / 1.2e-4) 590 / 589 /
+# 561 steps and 523 / 512 / 505 factorisations against 660 / 614 / 572 and 586 / 547 / 523
+# (late_iters 6 instead did as much, 589 / 588 / 571, but for every solve, not only stalls)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True, augment_at=10.0,
-                             reuse_after_update=True, lagged_augment=True, tail_reuse=True)
+                             reuse_after_update=True, lagged_augment=True, tail_reuse=True,
+                             late_on_stall=True)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to
