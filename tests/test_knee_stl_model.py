@@ -131,8 +131,11 @@ def test_round_trip_knee_carries_the_first_frame_as_the_parametric_one(spec):
     """The light-contact and first-frame steps on both knees (the study's set-up): at the
     first stance frame the tibial reaction of each plateau, its contact area and peak
     pressure agree within 10 % (the STL route remeshes: femur 3.4 mm, menisci 1 mm facets,
-    against the parametric mesh's own; measured: reactions +6-8 %, areas +1 %, peaks
-    -4 / -8 %)."""
+    against the parametric mesh's own; measured: reactions +6-8 %, peaks -4 / -8 %, areas
+    -6 / -11 %: the menisci, slaves of the meniscotibial pairs, count their nodes with
+    p > 0.01 MPa, and the edge ring of their footprint is one facet wide, 1 mm in the STL
+    route against ~2 mm, so the areas are held to 12 %; with the tibia as their slave
+    (before session 19) the areas agreed to 1 %)."""
     from msfe.fe.solver import solve
     from msfe.knee.fe_model import CONTACT_PAIRS, DAMPING, knee_at_first_frame, knee_model
     from msfe.post.stance import tibial_compartments
@@ -155,7 +158,8 @@ def test_round_trip_knee_carries_the_first_frame_as_the_parametric_one(spec):
     print(out)
     for side in ("medial", "lateral"):
         for key in ("peak_pressure", "contact_area", "reaction_y"):
-            assert out["stl"][side][key] == pytest.approx(out["parametric"][side][key], rel=0.10), \
+            tol = 0.12 if key == "contact_area" else 0.10
+            assert out["stl"][side][key] == pytest.approx(out["parametric"][side][key], rel=tol), \
                 (side, key)
 
 

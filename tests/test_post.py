@@ -78,9 +78,11 @@ def test_tibial_metrics_on_a_uniform_contact_patch(tmp_path, tibia):
     # overshoots by ~2 % at the corner nodes of this coarse patch
     from msfe.fe.results import read_results
 
-    raw = read_results(tmp_path / "r.h5")["interactions"]["tf"][
-        "pressure" if tibia == "slave" else "master_pressure"][-1]
-    assert met["peak_pressure"][-1] == raw.max()
+    raw = read_results(tmp_path / "r.h5")["interactions"]["tf"]
+    assert met["peak_pressure"][-1] == raw["pressure"][-1].max()  # the slave's nodes
+    if tibia == "master":  # its map: the master's pressure, the same force
+        assert np.allclose(met["pressure_field"][-1], raw["master_pressure"][-1])
+        assert np.abs(raw["master_pressure"][-1] / P - 1).max() < 0.03
     assert met["peak_pressure"][-1] == pytest.approx(P, rel=0.03)
     assert met["contact_area"][-1] == pytest.approx(1.0, rel=1e-9)
     # uniaxial stress in the lower block: compression P h / E of its 0.5 mm, lateral nu P / E

@@ -3,9 +3,10 @@
 Per increment and tibial compartment (medial, lateral):
 - peak and mean contact pressure over the tibial articular nodes (mean weighted by the
   tributary areas of the nodes with p > 0.01 MPa), contact area (tributary area of those
-  nodes), the largest over the contact pairs in which the tibial surface is the slave
-  (results /interactions/<pair>/pressure) or the master (/master_pressure), one value per
-  node in np.unique(face nodes) order;
+  nodes), over the contact pairs in which the tibial surface is the slave (results
+  /interactions/<pair>/pressure, one value per node in np.unique(face nodes) order) and,
+  for a pair it is the master of, its slave's nodes (the same contact from the other
+  side); the pressure map of such a pair is the master's nodal pressure (/master_pressure);
 - maximum principal stress and strain in the tibial cartilage (Gauss points; Cauchy stress
   of the solid minus p, Green-Lagrange strain), fluid pressure at the tibial surface;
 - the largest primary-fibril log strain at the tibial surface: ln sqrt(1 + 2 a.E.a) of each
@@ -151,21 +152,40 @@ def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
             faces = elements[s[:, 0][:, None], hex8.FACES[s[:, 1]]]
             ids, area = node_areas(nodes, faces)
             _, nrm = normals(nodes, faces)
-            # contact pressure: the largest over the pairs this surface is a side of
+            # contact pressure at the surface's nodes: the largest over the pairs it is the
+            # slave of; the metrics of a pair it is the master of are those of its slave's
+            # nodes (the same contact seen from the other side: the master's nodal
+            # pressure, C23, spreads a slave's edge over a whole master facet, so its
+            # p > 0.01 MPa area grows with the master's facet size), its map the master's
             p = np.zeros((n, len(ids)))
-            for pair, key in [(q, "pressure") for q in c.pairs] + \
-                    [(q, "master_pressure") for q in c.master_pairs]:
-                g = f.get(f"interactions/{pair}/{key}")
+            for pair in c.pairs:
+                g = f.get(f"interactions/{pair}/pressure")
                 if g is None:
-                    raise KeyError(f"{results_path}: no contact output {key!r} for pair {pair!r}")
+                    raise KeyError(f"{results_path}: no contact output for pair {pair!r}")
                 p = np.maximum(p, g[()])
             on = p > CONTACT_THRESHOLD
+            peak, force, onarea = p.max(axis=1), (p * on * area).sum(axis=1), (on * area).sum(axis=1)
+            field = p.copy()
+            for pair in c.master_pairs:
+                g, gm = f.get(f"interactions/{pair}/pressure"), f.get(f"interactions/{pair}/master_pressure")
+                slave = f[f"interactions/{pair}"].attrs.get("slave") if g is not None else None
+                if gm is None or slave is None:
+                    raise KeyError(f"{results_path}: pair {pair!r} has no master_pressure or no "
+                                   "recorded slave surface (written before msfe recorded them): "
+                                   "rerun the trial")
+                ss = f[f"mesh/surfaces/{slave}"][()]
+                _, a_s = node_areas(nodes, elements[ss[:, 0][:, None], hex8.FACES[ss[:, 1]]])
+                ps = g[()]
+                on_s = ps > CONTACT_THRESHOLD
+                peak = np.maximum(peak, ps.max(axis=1))
+                force = force + (ps * on_s * a_s).sum(axis=1)
+                onarea = onarea + (on_s * a_s).sum(axis=1)
+                field = np.maximum(field, gm[()])
             m = {
-                "peak_pressure": p.max(axis=1),
+                "peak_pressure": peak,
                 # area-weighted: the contact force over the contact area
-                "mean_pressure": np.where(on.any(axis=1), (p * on * area).sum(axis=1) /
-                                          np.maximum((on * area).sum(axis=1), 1e-300), 0.0),
-                "contact_area": (on * area).sum(axis=1),
+                "mean_pressure": np.where(onarea > 0, force / np.maximum(onarea, 1e-300), 0.0),
+                "contact_area": onarea,
             }
             blk = f[f"blocks/{c.block}"]
             sig = blk["stress"][()].astype(float)
@@ -180,7 +200,7 @@ def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
             compress = -(u * nrm[None]).sum(axis=2)  # towards the bone: positive
             m["deformation_pct"] = 100.0 * compress.max(axis=1) / c.thickness
             m["pressure_nodes"] = ids
-            m["pressure_field"] = p
+            m["pressure_field"] = field
             out[c.name] = m
     return out
 
