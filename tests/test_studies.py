@@ -216,21 +216,22 @@ def test_contact_blend_option_reaches_the_knee_contact_pairs(tmp_path):
 
 def test_solver_options_of_the_study_reach_the_trial_model(tmp_path):
     """[options] max_iter, late_on_stall and forecast are the trial model's SolverOptions
-    (the knee's own, KNEE_OPTIONS: late_on_stall on, forecast off); a non-boolean rule is
-    refused."""
+    (the knee's own, KNEE_OPTIONS, keep both rules off; the coarse study turns
+    late_on_stall on); a non-boolean rule is refused."""
     from msfe.knee.fe_model import KNEE_OPTIONS
     from msfe.studies.study import trial_specs
     from msfe.studies.trial import build_trial_model
 
-    opts = "[options]\nframes = 2\nmax_iter = 25\nlate_on_stall = false\nforecast = true\n"
+    opts = "[options]\nframes = 2\nmax_iter = 25\nlate_on_stall = true\nforecast = true\n"
     spec = trial_specs(load_study(study_file(tmp_path, options=opts)), tmp_path)[0]
     o = build_trial_model(spec)[3].options
-    assert (o.max_iter, o.late_on_stall, o.forecast) == (25, False, True)
+    assert (o.max_iter, o.late_on_stall, o.forecast) == (25, True, True)
     assert o.tail_reuse == KNEE_OPTIONS.tail_reuse and o.rtol_late == KNEE_OPTIONS.rtol_late
     spec = trial_specs(load_study(study_file(tmp_path, options="[options]\nframes = 2\n")),
                        tmp_path)[0]
     o = build_trial_model(spec)[3].options
-    assert o.late_on_stall and not o.forecast and o.max_iter == 15
-    assert o == KNEE_OPTIONS
+    assert not (o.late_on_stall or o.forecast) and o.max_iter == 15 and o == KNEE_OPTIONS
+    coarse = load_study(DEFAULT_STUDY.parents[1] / "default_knee_coarse" / "study.toml")
+    assert trial_specs(coarse, tmp_path, verbose=False)[0].solver == {"late_on_stall": True}
     with pytest.raises(StudyError, match=r"\[options\] forecast = 1 must be a bool"):
         load_study(study_file(tmp_path, options="[options]\nforecast = 1\n"))

@@ -105,11 +105,13 @@ CONTACT_SMOOTH = 1e-3
 # pairs the floors left are mostly below that tolerance (29 of 90 coarse stance increments
 # waited for their 9th iteration): three coarse paths (rtol 0.9 / 1.0 / 1.2e-4) 590 / 589 /
 # 561 steps and 523 / 512 / 505 factorisations against 660 / 614 / 572 and 586 / 547 / 523
-# (late_iters 6 instead did as much, 589 / 588 / 571, but for every solve, not only stalls)
+# (late_iters 6 instead did as much, 589 / 588 / 571, but for every solve, not only stalls).
+# The coarse study turns it on (its study.toml); the knee's default keeps it off, since
+# the paper-sized knee's 20-min run reached t = 0.303 s with it (318 steps, 3 cut-backs)
+# against 0.315 s without (260 steps to t = 0.3025 s; one sample each)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True, augment_at=10.0,
-                             reuse_after_update=True, lagged_augment=True, tail_reuse=True,
-                             late_on_stall=True)
+                             reuse_after_update=True, lagged_augment=True, tail_reuse=True)
 # contact penalty factor of msfe's own solve (eps = KNEE_PENALTY * M / h; Contact's default
 # is 10): the augmented-Lagrangian updates enforce the gap either way, and a softer penalty
 # lets Newton cross contact changes in the stance with fewer cut-backs (coarse stance: to

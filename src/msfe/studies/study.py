@@ -80,7 +80,7 @@ OPTIONS = {  # key -> (type, meaning)
     "max_iter": (int, "Newton iterations per increment before a cut-back"),
     "linear_solver": (str, "auto | pardiso | superlu | amg"),
     "late_on_stall": (bool, "accept a stalled residual below the alternative tolerance at "
-                            "once (SolverOptions.late_on_stall; the knee's default true)"),
+                            "once (SolverOptions.late_on_stall, default false)"),
     "forecast": (bool, "give up a Newton solve whose rate of convergence will not reach "
                        "the tolerance within max_iter (SolverOptions.forecast, default false)"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
