@@ -401,3 +401,54 @@ def test_an_interrupted_solve_keeps_its_summary(tmp_path):
     s = info.value.summary
     assert s.increments == 3 and s.iterations >= 3 and len(s.logs) == 3
     assert len(read_results(tmp_path / "r.h5")["time"]) == 2  # the third was not yet written
+
+
+def test_line_search_halves_past_inverting_trials_to_an_admissible_point():
+    """A Newton step that drives the top of a unit cube 200 mm down inverts its element
+    at every trial step down to s = 1/64 (compression s * 200 > 1). The line search must
+    return the first admissible point, s = 1/256 (78 % compression), with its evaluation,
+    not the unevaluated s = 0.05 that would invert at the next iteration and cut the
+    increment back."""
+    from msfe.fe.model import SolverOptions
+    from msfe.fe.solver import _line_search
+    from msfe.fe.system import System
+
+    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+    m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+              prescribed=[Prescribed("zmin", "uz")], steps=[Step("s", 1.0, 1.0)],
+              options=SolverOptions())
+    system = System(m)
+    x, hist = system.initial_state()
+    dx = np.zeros_like(x)
+    top = mesh.node_set("zmax")
+    dx[3 * top + 2] = -200.0
+    R0 = -dx  # a descent direction: dx . R0 < 0
+    s, ev, xs = _line_search(system, x, dx, R0, x.copy(), hist, 1.0, 1.0, m.options)
+    assert s == pytest.approx(1.0 / 256.0)
+    assert ev is not None and ev.fail_element < 0
+    np.testing.assert_allclose(xs, x + s * dx)
+    assert system.evaluate(x + 0.05 * dx, x, hist, 1.0, 1.0, want_K=False).fail_element >= 0
+
+
+@pytest.mark.parametrize("grow_after, expected", [(1, [0.1, 0.15, 0.225]), (2, [0.1, 0.1, 0.15, 0.225])])
+def test_dt_grows_after_grow_after_consecutive_easy_increments(tmp_path, grow_after, expected):
+    """A mildly squashed cube converges in a few iterations per increment: dt grows by 1.5
+    after each easy increment by default, after the second in a row with grow_after = 2
+    (Abaqus/Standard's rule), and a bad value is refused by name."""
+    from msfe.fe.model import ModelError, SolverOptions
+
+    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+
+    def model(g):
+        return Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                     prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                                 Prescribed("zmin", "uz"),
+                                 Prescribed("zmax", "uz", -0.05, ramp(0.0, 1.0))],
+                     steps=[Step("squash", 1.0, 0.1, dt_max=1.0)],
+                     options=SolverOptions(grow_after=g))
+
+    s = solve(model(grow_after), str(tmp_path / "r.h5"))
+    dts = [lg.dt for lg in s.logs if lg.converged]
+    np.testing.assert_allclose(dts[:len(expected)], expected, rtol=1e-12)
+    with pytest.raises(ModelError, match="grow_after"):
+        solve(model(0), str(tmp_path / "bad.h5"))

@@ -342,6 +342,11 @@ def _predict(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary) -> 
     return x_new
 
 
+# halvings past the line search's last trial while every point tried inverts an element
+# (s from 1/64 down to ~1e-5)
+LS_INVERT_HALVINGS = 10
+
+
 def _line_search(system, x, dx, R0, xn, hist, dt, t, opt, full_K=True):
     """Backtracking on the energy |dx . R(x + s dx)| (Matthies & Strang 1979 style).
     Returns s, the evaluation at x + s dx (with the tangent when s = 1, residual-only
@@ -379,8 +384,19 @@ def _line_search(system, x, dx, R0, xn, hist, dt, t, opt, full_K=True):
         e1 = float(dx @ system.reduced_residual(ev.R.copy(), xs, t))
         if abs(e1) <= opt.ls_tol * e0:
             break
-    if s < 0.05 or ev.fail_element >= 0:
-        return max(s, 0.05), None, None
+    if ev.fail_element >= 0:
+        # every step tried inverts an element (a Newton step of a soft meniscal mode or a
+        # rigid rotation, several mm): halve on to the first admissible point rather than
+        # hand the next iteration a point that inverts and cut the increment back
+        for _ in range(LS_INVERT_HALVINGS):
+            s *= 0.5
+            xs = x + s * dx
+            ev = system.evaluate(xs, xn, hist, dt, t, want_K=False)
+            if ev.fail_element < 0:
+                return s, ev, xs
+        return s, None, None
+    if s < 0.05:
+        return 0.05, None, None
     return s, ev, xs
 
 
@@ -428,6 +444,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     if not (np.isfinite(opt.augment_at) and opt.augment_at >= 1.0):
         raise ModelError(f"SolverOptions.augment_at must be >= 1 (a multiple of the force "
                          f"tolerance; 1: multiplier updates only at convergence), got {opt.augment_at!r}")
+    if not (isinstance(opt.grow_after, int) and opt.grow_after >= 1):
+        raise ModelError(f"SolverOptions.grow_after must be an integer >= 1 (consecutive "
+                         f"easy increments before dt grows), got {opt.grow_after!r}")
     lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads,
                        saddle_point=bool(system.is_p.any()), krylov=opt.krylov,
                        mixed=opt.mixed_precision)
@@ -455,7 +474,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             step = model.steps[si]
             dt_min = step.dt_min if step.dt_min is not None else step.dt * 1e-4
             dt_max = step.dt_max if step.dt_max is not None else step.dt
-            dt = dt_state if (dt_state is not None and si == start_step) else step.dt
+            resumed = dt_state is not None and si == start_step
+            dt = dt_state if resumed else step.dt
+            easy = easy if resumed else 0  # a step's first increments start the count
             dt_state = None
             n_inc = 0
             x_prev, dt_prev = None, None  # the step's last increment, for extrapolation
@@ -472,6 +493,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 summary.logs.append(ilog)
                 if not ok:
                     summary.cutbacks += 1
+                    easy = 0  # the failed attempt is a hard increment (grow_after)
                     dt = dt_try * opt.cut
                     if progress:
                         progress(f"  cut back at t = {t + dt_try:.6g} s: {ilog.reason}; dt -> {dt:.3g}")
@@ -494,7 +516,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 # augmented-Lagrangian interactions) took <= easy_iters iterations
                 easy_inc = ilog.solve_iters <= opt.easy_iters
                 easy = easy + 1 if easy_inc else 0
-                dt = min(dt_try * opt.grow, dt_max) if easy_inc else dt_try
+                dt = min(dt_try * opt.grow, dt_max) if easy >= opt.grow_after else dt_try
                 line = (f"step {si} {step.name} inc {inc} t {t:.6g} dt {dt_try:.4g} iters {its} "
                         + (f"({ilog.reused} with the last factorisation) " if ilog.reused else "")
                         + "|R| " + " ".join(f"{a:.2e}/{b:.2e}" for a, b in ilog.residuals)

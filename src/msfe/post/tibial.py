@@ -137,10 +137,16 @@ class _FieldMesh:  # what gauss_aux reads of a mesh
     node_fields: dict
 
 
-def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
-    """Metric time series {compartment: {metric: (n,) array}} plus "time"."""
+def _surface_faces(f: h5py.File, elements: np.ndarray, name: str) -> np.ndarray:
+    """(nf, 4) node ids of the faces of the named surface of a results file."""
     from msfe.fe import hex8
 
+    s = f[f"mesh/surfaces/{name}"][()]
+    return elements[s[:, 0][:, None], hex8.FACES[s[:, 1]]]
+
+
+def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
+    """Metric time series {compartment: {metric: (n,) array}} plus "time"."""
     out = {}
     with h5py.File(results_path, "r") as f:
         nodes = f["mesh/nodes"][()]
@@ -148,8 +154,7 @@ def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
         out["time"] = f["time"][()]
         n = len(out["time"])
         for c in compartments:
-            s = f[f"mesh/surfaces/{c.surface}"][()]
-            faces = elements[s[:, 0][:, None], hex8.FACES[s[:, 1]]]
+            faces = _surface_faces(f, elements, c.surface)
             ids, area = node_areas(nodes, faces)
             _, nrm = normals(nodes, faces)
             # contact pressure at the surface's nodes: the largest over the pairs it is the
@@ -173,8 +178,7 @@ def tibial_metrics(results_path, compartments: list[Compartment]) -> dict:
                     raise KeyError(f"{results_path}: pair {pair!r} has no master_pressure or no "
                                    "recorded slave surface (written before msfe recorded them): "
                                    "rerun the trial")
-                ss = f[f"mesh/surfaces/{slave}"][()]
-                _, a_s = node_areas(nodes, elements[ss[:, 0][:, None], hex8.FACES[ss[:, 1]]])
+                _, a_s = node_areas(nodes, _surface_faces(f, elements, slave))
                 ps = g[()]
                 on_s = ps > CONTACT_THRESHOLD
                 peak = np.maximum(peak, ps.max(axis=1))
