@@ -12,7 +12,11 @@ Prints the figures and writes benchmarks/results/bench_knee_stance[_fine].json, 
 time of a fixed reference workload before and after (`calibrate`): wall times on this
 machine drift by up to 40 % within an hour, so compare runs by wall_per_calibration.
 --krylov on|off overrides SolverOptions.krylov (the knee's default otherwise).
+--out DIR keeps the results there; --resume continues the run in DIR (a paper-sized stance
+outlasts a working session): the wall times and counts of the earlier segments, kept in
+DIR/segments.json, are added to this one's in the totals.
 Run: python benchmarks/bench_knee_stance.py [--fine] [--max-seconds S] [--krylov on|off]
+     [--out DIR [--resume]]
 """
 
 import _thread
@@ -70,11 +74,21 @@ def main():
                     help="stop the solve after this wall time (a partial measurement)")
     ap.add_argument("--krylov", choices=("on", "off"), default=None,
                     help="frozen-factorisation GMRES on or off (default: the knee's options)")
+    ap.add_argument("--out", default=None, help="keep the run's results in DIR")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the run kept in --out DIR, adding its earlier segments")
     args = ap.parse_args()
+    if args.resume and not args.out:
+        ap.error("--resume needs --out DIR, the folder of the run to continue")
     name = "default_knee" if args.fine else "default_knee_coarse"
     # the bundled study's reference trial, with every option as `msfe run` applies them
     study = load_study(ROOT / "fe_models" / name / "study.toml")
-    out = Path(tempfile.mkdtemp(prefix="bench_knee_stance_"))
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_knee_stance_"))
+    seg_file = out / "segments.json"
+    segments = json.loads(seg_file.read_text()) if args.resume and seg_file.exists() else []
+    if args.resume and not segments:
+        sys.exit(f"{seg_file}: no earlier segment to continue (run once with --out {out} "
+                 "and without --resume)")
     spec = next(s for s in trial_specs(study, out, verbose=False)
                 if s.trial == study.subjects[0].reference)
     Path(spec.out).mkdir(parents=True, exist_ok=True)
@@ -116,7 +130,7 @@ def main():
             raise KeyboardInterrupt
 
     try:
-        summary = solve(model, h5, progress=progress)
+        summary = solve(model, h5, resume=args.resume, progress=progress)
     except ConvergenceError as exc:
         summary, status, diagnosis = exc.summary, "stopped", str(exc)[:300]
     except KeyboardInterrupt as exc:  # the solver attaches what ran (solver.solve)
@@ -175,15 +189,35 @@ def main():
             "iterations_per_increment_mean": round(float(np.mean(its)), 2) if its else None,
             "iterations_per_increment_max": int(max(its)) if its else None,
         })
+    if summary is not None:
+        # Newton steps spent in attempts that did not converge (a failed extrapolated or
+        # predicted start retried from the plain one, and the attempts cut back)
+        done = sum(len(lg.residuals) - 1 for lg in summary.logs if lg.converged)
+        out["iterations_in_failed_attempts"] = summary.iterations - done
     out["late_accepted"] = sum("alternative tolerance" in ln for ln in lines)
     # where and why the time step was cut (each failed attempt costs up to max_iter solves)
     out["cutback_lines"] = [ln.strip()[:200] for ln in lines if "cut back" in ln]
+    seg = {k: out.get(k) for k in ("solve_wall_s", "t_reached_s", "increments",
+                                   "newton_iterations", "cutbacks", "status",
+                                   "wall_per_calibration", "iterations_in_failed_attempts")}
+    seg["factorisations"] = (summary.linear or {}).get("factorisations") if summary else None
+    segments.append(seg)
+    if args.out:
+        seg_file.write_text(json.dumps(segments, indent=2) + "\n")
+    if len(segments) > 1:  # a run continued with --resume: the totals over its segments
+        out["segments"] = segments
+        out["total"] = {k: round(sum(sg[k] or 0 for sg in segments), 1)
+                        for k in ("solve_wall_s", "increments", "newton_iterations", "cutbacks",
+                                  "factorisations", "iterations_in_failed_attempts")}
     print(json.dumps(out, indent=2))
     tag = ("_fine" if args.fine else "") + (f"_krylov_{args.krylov}" if args.krylov else "")
     res = ROOT / "benchmarks" / "results" / f"bench_knee_stance{tag}.json"
     res.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {res}; wall {wall:.0f} s vs goal {out['goal_s']} s "
-          f"(ratio {wall / out['goal_s']:.2f}), stance reached {100 * out['stance_fraction']:.1f} %")
+    wall_all = out["total"]["solve_wall_s"] if "total" in out else wall
+    print(f"wrote {res}; wall {wall_all:.0f} s"
+          + (f" over {len(segments)} segments" if len(segments) > 1 else "")
+          + f" vs goal {out['goal_s']} s (ratio {wall_all / out['goal_s']:.2f}), "
+          f"stance reached {100 * out['stance_fraction']:.1f} %")
 
 
 if __name__ == "__main__":

@@ -452,3 +452,29 @@ def test_dt_grows_after_grow_after_consecutive_easy_increments(tmp_path, grow_af
     np.testing.assert_allclose(dts[:len(expected)], expected, rtol=1e-12)
     with pytest.raises(ModelError, match="grow_after"):
         solve(model(0), str(tmp_path / "bad.h5"))
+
+
+@pytest.mark.parametrize("drive, s_expected", [(25.0, 1.0 / 32.0), (18.0, 0.05)])
+def test_line_search_floor_step_is_taken_only_where_it_is_admissible(drive, s_expected):
+    """The top of a unit cube driven `drive` mm down: the trials invert the element down
+    to s = 1/16 and s = 1/32 meets the energy test, below the floor s = 0.05. With a drive
+    of 25 mm the floor (1.25 mm of compression) inverts, so the admissible s = 1/32 is
+    returned; with 18 mm (0.9 mm) the floor is admissible and returned, evaluated with its
+    tangent for the next iteration."""
+    from msfe.fe.model import SolverOptions
+    from msfe.fe.solver import _line_search
+    from msfe.fe.system import System
+
+    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+    m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+              prescribed=[Prescribed("zmin", "uz")], steps=[Step("s", 1.0, 1.0)],
+              options=SolverOptions())
+    system = System(m)
+    x, hist = system.initial_state()
+    dx = np.zeros_like(x)
+    dx[3 * mesh.node_set("zmax") + 2] = -drive
+    s, ev, xs = _line_search(system, x, dx, -dx, x.copy(), hist, 1.0, 1.0, m.options)
+    assert s == pytest.approx(s_expected)
+    assert ev is not None and ev.fail_element < 0
+    assert (ev.Kdata is not None) == (s_expected == 0.05)
+    np.testing.assert_allclose(xs, x + s * dx)

@@ -222,10 +222,11 @@ def test_solver_options_of_the_study_reach_the_trial_model(tmp_path):
     from msfe.studies.study import trial_specs
     from msfe.studies.trial import build_trial_model
 
-    opts = "[options]\nframes = 2\nmax_iter = 25\nlate_on_stall = true\nforecast = true\n"
+    opts = ("[options]\nframes = 2\nmax_iter = 25\nlate_on_stall = true\nforecast = true\n"
+            "grow_after = 3\n")
     spec = trial_specs(load_study(study_file(tmp_path, options=opts)), tmp_path)[0]
     o = build_trial_model(spec)[3].options
-    assert (o.max_iter, o.late_on_stall, o.forecast) == (25, True, True)
+    assert (o.max_iter, o.late_on_stall, o.forecast, o.grow_after) == (25, True, True, 3)
     assert o.tail_reuse == KNEE_OPTIONS.tail_reuse and o.rtol_late == KNEE_OPTIONS.rtol_late
     spec = trial_specs(load_study(study_file(tmp_path, options="[options]\nframes = 2\n")),
                        tmp_path)[0]

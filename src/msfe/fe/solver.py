@@ -396,7 +396,13 @@ def _line_search(system, x, dx, R0, xn, hist, dt, t, opt, full_K=True):
                 return s, ev, xs
         return s, None, None
     if s < 0.05:
-        return 0.05, None, None
+        # the secant asks for less than the floor: step 0.05 where that point is admissible
+        # (evaluated with its tangent, as the next iteration would), else the admissible
+        # point found; before, the unevaluated 0.05 could invert at the next iteration
+        x05 = x + 0.05 * dx
+        ev05 = system.evaluate(x05, xn, hist, dt, t, want_K=True)  # as the next iteration would
+        if ev05.fail_element < 0:
+            return 0.05, ev05, x05
     return s, ev, xs
 
 

@@ -48,7 +48,7 @@ source, function, file contents and options is reused instead of remade.
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); max_iter, linear_solver, late_on_stall,
-forecast (solver options);
+forecast, grow_after (solver options);
 xdmf_every; contact_blend (the knee's contact pairs, Contact.blend).
 
 Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
@@ -83,6 +83,8 @@ OPTIONS = {  # key -> (type, meaning)
                             "once (SolverOptions.late_on_stall, default false)"),
     "forecast": (bool, "give up a Newton solve whose rate of convergence will not reach "
                        "the tolerance within max_iter (SolverOptions.forecast, default false)"),
+    "grow_after": (int, "consecutive easy increments before the time step grows "
+                        "(SolverOptions.grow_after; Abaqus/Standard: 2)"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
     "contact_blend": (float, "blend of contact tractions across master facet edges, 0 "
                              "(off, default) or 0.05-0.99 (docs/theory.md C22)"),
@@ -469,7 +471,8 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
     from msfe.studies.trial import TrialSpec
 
     o = study.options
-    solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast")
+    solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast",
+                                    "grow_after")
               if k in o}
     specs = []
     for sub in study.subjects:
