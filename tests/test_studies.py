@@ -215,7 +215,8 @@ def test_contact_blend_option_reaches_the_knee_contact_pairs(tmp_path):
 
 
 def test_solver_options_of_the_study_reach_the_trial_model(tmp_path):
-    """[options] max_iter, late_on_stall and forecast are the trial model's SolverOptions
+    """[options] max_iter, late_on_stall, forecast and grow_after are the trial model's
+    SolverOptions and stance_dt_max its stance step's dt_max
     (the knee's own, KNEE_OPTIONS, keep both rules off; the coarse study turns
     late_on_stall on); a non-boolean rule is refused."""
     from msfe.knee.fe_model import KNEE_OPTIONS
@@ -223,10 +224,13 @@ def test_solver_options_of_the_study_reach_the_trial_model(tmp_path):
     from msfe.studies.trial import build_trial_model
 
     opts = ("[options]\nframes = 2\nmax_iter = 25\nlate_on_stall = true\nforecast = true\n"
-            "grow_after = 3\n")
+            "grow_after = 3\nstance_dt_max = 0.004\n")
     spec = trial_specs(load_study(study_file(tmp_path, options=opts)), tmp_path)[0]
-    o = build_trial_model(spec)[3].options
+    model = build_trial_model(spec)[3]
+    o = model.options
     assert (o.max_iter, o.late_on_stall, o.forecast, o.grow_after) == (25, True, True, 3)
+    # the stance step's largest time step; the other steps keep theirs
+    assert [s.dt_max for s in model.steps] == [None, None, 0.004]
     assert o.tail_reuse == KNEE_OPTIONS.tail_reuse and o.rtol_late == KNEE_OPTIONS.rtol_late
     spec = trial_specs(load_study(study_file(tmp_path, options="[options]\nframes = 2\n")),
                        tmp_path)[0]

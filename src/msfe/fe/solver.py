@@ -481,7 +481,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             dt_min = step.dt_min if step.dt_min is not None else step.dt * 1e-4
             dt_max = step.dt_max if step.dt_max is not None else step.dt
             resumed = dt_state is not None and si == start_step
-            dt = dt_state if resumed else step.dt
+            dt = dt_state if resumed else min(step.dt, dt_max)
             easy = easy if resumed else 0  # a step's first increments start the count
             dt_state = None
             n_inc = 0
@@ -542,7 +542,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 if n_inc > step.max_increments:
                     raise ConvergenceError(f"step {step.name!r}: more than {step.max_increments} increments")
             if writer is not None and si + 1 < len(model.steps):
-                writer.set_controller(step=si + 1, dt=model.steps[si + 1].dt)
+                nxt = model.steps[si + 1]
+                writer.set_controller(step=si + 1, dt=min(nxt.dt, nxt.dt_max or nxt.dt))
     except (ConvergenceError, KeyboardInterrupt) as exc:
         # what ran before the stop or an interrupt (increments, iterations, time split)
         # stays readable

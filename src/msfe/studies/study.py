@@ -47,8 +47,8 @@ source, function, file contents and options is reused instead of remade.
 
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
-frames_per_increment; dt_min (s, every step); max_iter, linear_solver, late_on_stall,
-forecast, grow_after (solver options);
+frames_per_increment; dt_min (s, every step); stance_dt_max (s); max_iter, linear_solver,
+late_on_stall, forecast, grow_after (solver options);
 xdmf_every; contact_blend (the knee's contact pairs, Contact.blend).
 
 Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
@@ -77,6 +77,8 @@ OPTIONS = {  # key -> (type, meaning)
     "stance_end": (float, "simulate only the first stance_end seconds of stance"),
     "frames_per_increment": (int, "LoadHistory frames per stance increment (default 1)"),
     "dt_min": (float, "smallest time step of every step, s (default: the solver's)"),
+    "stance_dt_max": (float, "largest stance time step, s (default: the stance increment, "
+                             "frames_per_increment frames)"),
     "max_iter": (int, "Newton iterations per increment before a cut-back"),
     "linear_solver": (str, "auto | pardiso | superlu | amg"),
     "late_on_stall": (bool, "accept a stalled residual below the alternative tolerance at "
@@ -484,7 +486,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
                 materials=str(sub.materials) if sub.materials else None,
                 frames=o.get("frames"), stance_end=o.get("stance_end"),
                 frames_per_increment=int(o.get("frames_per_increment", 1)), solver=solver,
-                dt_min=o.get("dt_min"), xdmf_every=int(o.get("xdmf_every", 1)),
+                dt_min=o.get("dt_min"), stance_dt_max=o.get("stance_dt_max"), xdmf_every=int(o.get("xdmf_every", 1)),
                 contact_blend=float(o.get("contact_blend", 0.0)),
                 resume=resume, verbose=verbose))
     return specs

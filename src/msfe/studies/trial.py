@@ -39,6 +39,7 @@ class TrialSpec:
     frames_per_increment: int = 1
     solver: dict = field(default_factory=dict)  # SolverOptions overrides (max_iter, ...)
     dt_min: float | None = None  # s, smallest step of every step (None: the solver's)
+    stance_dt_max: float | None = None  # s, largest stance step (None: its increment)
     xdmf_every: int = 1
     contact_blend: float = 0.0  # Contact.blend of the knee's contact pairs (theory C22)
     resume: bool = False
@@ -127,6 +128,9 @@ def build_trial_model(spec: TrialSpec):
     if spec.dt_min is not None:
         model = replace(model, steps=[replace(s, dt_min=min(spec.dt_min, s.dt))
                                       for s in model.steps])
+    if spec.stance_dt_max is not None:
+        model = replace(model, steps=[replace(s, dt_max=min(spec.stance_dt_max, s.dt))
+                                      if s.name == "stance" else s for s in model.steps])
     return knee, full, loads, model, info
 
 
