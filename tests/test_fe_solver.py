@@ -403,14 +403,9 @@ def test_an_interrupted_solve_keeps_its_summary(tmp_path):
     assert len(read_results(tmp_path / "r.h5")["time"]) == 2  # the third was not yet written
 
 
-def test_line_search_halves_past_inverting_trials_to_an_admissible_point():
-    """A Newton step that drives the top of a unit cube 200 mm down inverts its element
-    at every trial step down to s = 1/64 (compression s * 200 > 1). The line search must
-    return the first admissible point, s = 1/256 (78 % compression), with its evaluation,
-    not the unevaluated s = 0.05 that would invert at the next iteration and cut the
-    increment back."""
+def _unit_cube_system():
+    """A unit neo-Hookean cube on its base: (mesh, model, System, x, history)."""
     from msfe.fe.model import SolverOptions
-    from msfe.fe.solver import _line_search
     from msfe.fe.system import System
 
     mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
@@ -419,6 +414,18 @@ def test_line_search_halves_past_inverting_trials_to_an_admissible_point():
               options=SolverOptions())
     system = System(m)
     x, hist = system.initial_state()
+    return mesh, m, system, x, hist
+
+
+def test_line_search_halves_past_inverting_trials_to_an_admissible_point():
+    """A Newton step that drives the top of a unit cube 200 mm down inverts its element
+    at every trial step down to s = 1/64 (compression s * 200 > 1). The line search must
+    return the first admissible point, s = 1/256 (78 % compression), with its evaluation,
+    not the unevaluated s = 0.05 that would invert at the next iteration and cut the
+    increment back."""
+    from msfe.fe.solver import _line_search
+
+    mesh, m, system, x, hist = _unit_cube_system()
     dx = np.zeros_like(x)
     top = mesh.node_set("zmax")
     dx[3 * top + 2] = -200.0
@@ -461,16 +468,9 @@ def test_line_search_floor_step_is_taken_only_where_it_is_admissible(drive, s_ex
     of 25 mm the floor (1.25 mm of compression) inverts, so the admissible s = 1/32 is
     returned; with 18 mm (0.9 mm) the floor is admissible and returned, evaluated with its
     tangent for the next iteration."""
-    from msfe.fe.model import SolverOptions
     from msfe.fe.solver import _line_search
-    from msfe.fe.system import System
 
-    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
-    m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-              prescribed=[Prescribed("zmin", "uz")], steps=[Step("s", 1.0, 1.0)],
-              options=SolverOptions())
-    system = System(m)
-    x, hist = system.initial_state()
+    mesh, m, system, x, hist = _unit_cube_system()
     dx = np.zeros_like(x)
     dx[3 * mesh.node_set("zmax") + 2] = -drive
     s, ev, xs = _line_search(system, x, dx, -dx, x.copy(), hist, 1.0, 1.0, m.options)
