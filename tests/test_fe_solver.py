@@ -478,3 +478,15 @@ def test_line_search_floor_step_is_taken_only_where_it_is_admissible(drive, s_ex
     assert ev is not None and ev.fail_element < 0
     assert (ev.Kdata is not None) == (s_expected == 0.05)
     np.testing.assert_allclose(xs, x + s * dx)
+
+
+def test_a_step_starts_within_its_dt_max(tmp_path):
+    """A step whose dt exceeds its dt_max starts at dt_max (it used to start at dt)."""
+    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+    m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+              prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                          Prescribed("zmin", "uz"), Prescribed("zmax", "uz", -0.05, ramp(0.0, 1.0))],
+              steps=[Step("squash", 1.0, 0.5, dt_max=0.1)])
+    s = solve(m, str(tmp_path / "r.h5"))
+    dts = [lg.dt for lg in s.logs if lg.converged]
+    assert dts[0] == pytest.approx(0.1) and max(dts) <= 0.1 + 1e-12 and len(dts) == 10

@@ -265,8 +265,7 @@ class SolverOptions:
     easy_iters: int = 5
     # dt grows after this many consecutive easy increments (a cut-back counts as a hard
     # one). Abaqus/Standard grows after two (its I_G rule); 1 grows after each easy one.
-    # The paper-sized knee alternated 0.005 s increments of 4-6 iterations with 0.01 s
-    # attempts that failed after 15-30 (docs/theory.md section 4)
+    # Not used for the knee: one paper-sized stance sample with 2 did worse (README)
     grow_after: int = 1
     cut: float = 0.5
     threads: int | None = None

@@ -400,7 +400,7 @@ def _line_search(system, x, dx, R0, xn, hist, dt, t, opt, full_K=True):
         # (evaluated with its tangent, as the next iteration would), else the admissible
         # point found; before, the unevaluated 0.05 could invert at the next iteration
         x05 = x + 0.05 * dx
-        ev05 = system.evaluate(x05, xn, hist, dt, t, want_K=True)  # as the next iteration would
+        ev05 = system.evaluate(x05, xn, hist, dt, t, want_K=True)
         if ev05.fail_element < 0:
             return 0.05, ev05, x05
     return s, ev, xs
@@ -481,7 +481,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             dt_min = step.dt_min if step.dt_min is not None else step.dt * 1e-4
             dt_max = step.dt_max if step.dt_max is not None else step.dt
             resumed = dt_state is not None and si == start_step
-            dt = dt_state if resumed else min(step.dt, dt_max)
+            dt = dt_state if resumed else _first_dt(step)
             easy = easy if resumed else 0  # a step's first increments start the count
             dt_state = None
             n_inc = 0
@@ -542,8 +542,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 if n_inc > step.max_increments:
                     raise ConvergenceError(f"step {step.name!r}: more than {step.max_increments} increments")
             if writer is not None and si + 1 < len(model.steps):
-                nxt = model.steps[si + 1]
-                writer.set_controller(step=si + 1, dt=min(nxt.dt, nxt.dt_max or nxt.dt))
+                writer.set_controller(step=si + 1, dt=_first_dt(model.steps[si + 1]))
     except (ConvergenceError, KeyboardInterrupt) as exc:
         # what ran before the stop or an interrupt (increments, iterations, time split)
         # stays readable
@@ -557,6 +556,11 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
         lin.release()
     summary.seconds = _time.perf_counter() - t_start
     return summary
+
+
+def _first_dt(step) -> float:
+    """A step's first time step: its dt, within its dt_max."""
+    return min(step.dt, step.dt_max) if step.dt_max is not None else step.dt
 
 
 def _diagnosis(system, step, t, dt, ilog, ev) -> str:

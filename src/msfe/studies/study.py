@@ -474,8 +474,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
 
     o = study.options
     solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast",
-                                    "grow_after")
-              if k in o}
+                                "grow_after") if k in o}
     specs = []
     for sub in study.subjects:
         for t in sub.trials:
@@ -486,7 +485,8 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
                 materials=str(sub.materials) if sub.materials else None,
                 frames=o.get("frames"), stance_end=o.get("stance_end"),
                 frames_per_increment=int(o.get("frames_per_increment", 1)), solver=solver,
-                dt_min=o.get("dt_min"), stance_dt_max=o.get("stance_dt_max"), xdmf_every=int(o.get("xdmf_every", 1)),
+                dt_min=o.get("dt_min"), stance_dt_max=o.get("stance_dt_max"),
+                xdmf_every=int(o.get("xdmf_every", 1)),
                 contact_blend=float(o.get("contact_blend", 0.0)),
                 resume=resume, verbose=verbose))
     return specs
