@@ -319,6 +319,24 @@ def test_failure_diagnosis_names_reference_point_dofs():
     assert names == "reference point femur ry, reference point femur point g, node 1 uz"
 
 
+def test_force_norm_counts_a_moment_over_the_body_radius():
+    # the four tied corners of the base lie sqrt(1/2) mm from the point, the attachment
+    # point (2, 0.5, 0) 1.5 mm: RMS radius sqrt((4 / 2 + 2.25) / 5)
+    from msfe.fe.solver import _norms
+
+    mesh, rps = _base(points={"a": (2.0, 0.5, 0.0)})
+    S = _system(mesh, rps)
+    rpd = S.rigid.rp("rp")
+    L = np.sqrt((4 * 0.5 + 1.5 ** 2) / 5)
+    assert rpd.length == pytest.approx(L, rel=1e-14)
+    R = np.zeros(S.n_dof)
+    R[rpd.dof0 + 5] = 3.0  # N mm about z
+    R[rpd.dof0 + 1] = 4.0 / L  # N along y
+    assert _norms(S, R)[0] == pytest.approx(5.0 / L, rel=1e-14)
+    mesh, rps = _base(tie=[], points={"a": (0.5, 0.5, 0.0)})  # all at the point: 1 mm
+    assert _system(mesh, rps).rigid.rp("rp").length == 1.0
+
+
 def test_reference_point_amplitude_must_cover_the_analysis():
     from msfe.fe.model import Amplitude
 

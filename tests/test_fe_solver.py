@@ -346,6 +346,37 @@ def test_forecast_ends_a_solve_that_would_not_converge_within_max_iter(tmp_path)
     assert out[True].iterations < out[False].iterations / 2
 
 
+def test_forecast_leaves_a_floor_below_the_alternative_tolerance_to_late_iters(tmp_path):
+    """A floor below the alternative tolerance (5e-3 of the load) that creeps up is, with
+    forecast on, accepted at late_iters = 9 as without it: the forecast (from
+    FORECAST_AFTER = 8 iterations; a rising residual never reaches a tolerance) must not
+    give up a residual that already meets the tolerance it forecasts (before: given up at
+    iteration 8 and cut back below dt_min, as the paper-sized knee's 2.3 N floor against
+    3.29 N at t = 0.388 s)."""
+    from dataclasses import replace
+
+    from msfe.fe.solver import FORECAST_AFTER
+
+    class Rising(_ForceJump):  # the floor creeps up: 2 % per evaluation
+        def evaluate(self, system, x, t, want_K):
+            self.f *= 1.02
+            return super().evaluate(system, x, t, want_K)
+
+    base, jump = _jump_cube(tmp_path)
+    logs = {}
+    for fc in (False, True):
+        rising = Rising(jump.dof, jump.u0, jump.f)
+        m = replace(base, interactions=[rising], options=replace(base.options, forecast=fc))
+        logs[fc] = solve(m, str(tmp_path / f"below{fc}.h5")).logs[-1]
+    assert FORECAST_AFTER < base.options.late_iters
+    r = [x[0] for x in logs[True].residuals]
+    assert r[FORECAST_AFTER] > r[FORECAST_AFTER - 4] > 1e-3  # rising at the forecast
+    for lg in logs.values():
+        assert lg.converged and lg.late and len(lg.residuals) == 10
+        assert lg.residuals[-1][0] <= lg.tol[0]
+    assert r == pytest.approx([x[0] for x in logs[False].residuals], rel=1e-12)
+
+
 def test_load_force_scale_judges_forces_against_the_load_carried(tmp_path):
     """SolverOptions(force_scale="load"): the force tolerance is rtol times the sum of the
     force reactions' magnitudes at the iterate judged, not the first residual (a poor

@@ -225,6 +225,9 @@ class RPData:
     slaves: np.ndarray  # indices into Rigid.sdofs / Rigid.a
     points: dict  # point name -> slave index
     point_X: dict  # point name -> reference coordinates
+    # RMS distance (mm) of the tied nodes and attachment points from X: a moment residual
+    # M about X is carried over the body by forces of about M / length (the force norm)
+    length: float = 1.0
 
 
 class Rigid:
@@ -298,6 +301,10 @@ class Rigid:
         self.point_loads = self._point_loads(m, system)
         self._pl_dofs = np.array([p[0] for p in self.point_loads], dtype=np.int64)
         self.a = np.concatenate(sa) if sa else np.zeros((0, 3))
+        for rpd in self.rps:
+            if len(rpd.slaves):
+                L = float(np.sqrt(np.mean(np.sum(self.a[rpd.slaves] ** 2, axis=1))))
+                rpd.length = L if L > 0.0 else 1.0
         self.n = pt_dof
         self.is_slave = np.zeros(self.n, dtype=bool)
         self.is_slave[self.sdofs.ravel()] = True

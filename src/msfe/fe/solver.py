@@ -70,11 +70,13 @@ class RunSummary:
 
 
 def _norms(system: System, R: np.ndarray):
-    """Force norm (u and reference-point DOFs) and volume norm (pressure DOFs)."""
+    """Force norm (u and reference-point DOFs, a moment over its body's radius) and volume
+    norm (pressure DOFs)."""
     if system.n_dof == system.pattern.n:
         nu = system.dofmap.n_u
         return float(np.linalg.norm(R[:nu])), float(np.linalg.norm(R[nu:]))
-    return float(np.linalg.norm(R[~system.is_p])), float(np.linalg.norm(R[system.is_p]))
+    return (float(np.linalg.norm((R * system.norm_w)[~system.is_p])),
+            float(np.linalg.norm(R[system.is_p])))
 
 
 def newton(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary: RunSummary,
@@ -238,7 +240,11 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                                                          reused=n_reused)
         if it - it_aug == opt.max_iter or it == max_total:
             break
-        if opt.forecast and opt.rtol_late is not None and it - it_aug >= FORECAST_AFTER:
+        # a residual already below the alternative tolerance is accepted at late_iters if
+        # it stays there: no forecast (a 2.3 N floor of the paper-sized knee against 3.29 N
+        # was given up at its 8th iteration, one before late_iters, and cut back to dt_min)
+        if opt.forecast and opt.rtol_late is not None and it - it_aug >= FORECAST_AFTER \
+                and nu_ > tol_alt[0]:
             rate = (nu_ / res[it - FORECAST_SPAN][0]) ** (1.0 / FORECAST_SPAN)
             need = np.inf if rate >= 1.0 else np.log(tol_alt[0] / nu_) / np.log(rate)
             if it - it_aug + need > opt.max_iter:
@@ -297,7 +303,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         last_dx, last_energy = s * dx, s * energy
         # x_next: the evaluated point, its rigid slave DOFs set from the rigid map
         x = x_next if ev_next is not None else x + s * dx
-    worst = np.argsort(-np.abs(R))[:5]
+    worst = np.argsort(-np.abs(R * system.norm_w))[:5]  # moments as forces, as in _norms
     return False, x, ev, None, IncrementLog(
         step, t, dt, res, False, (slow or f"no convergence in {it - it_aug} iterations")
         + (f" (after {it_aug} iterations with multiplier updates)" if it_aug else "")

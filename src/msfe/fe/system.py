@@ -142,11 +142,16 @@ class System:
         self.isfixed = np.concatenate([self.isfixed, np.zeros(self.n_dof - self.pattern.n, bool)])
         self.is_p = np.zeros(self.n_dof, dtype=bool)
         self.is_p[self.dofmap.n_u:self.pattern.n] = True
-        # reference-point rotations: their residuals and reactions are moments (N mm)
+        # reference-point rotations: their residuals and reactions are moments (N mm). The
+        # force norm counts a moment residual M as M / L, L the rigid body's RMS radius
+        # (docs/theory.md section 4): counted in N, the femur's 10 N mm at the notch edge
+        # of the paper-sized knee outweighed its 3 N of nodal forces and stopped the stance
         self.is_rot = np.zeros(self.n_dof, dtype=bool)
+        self.norm_w = np.ones(self.n_dof)
         if self.rigid is not None:
             for r in self.rigid.rps:
                 self.is_rot[r.dof0 + 3:r.dof0 + 6] = True
+                self.norm_w[r.dof0 + 3:r.dof0 + 6] = 1.0 / r.length
         self.interactions = list(model.interactions)
         names = [i.name for i in self.interactions]
         if len(set(names)) != len(names):
