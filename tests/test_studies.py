@@ -214,6 +214,34 @@ def test_contact_blend_option_reaches_the_knee_contact_pairs(tmp_path):
         System(model)
 
 
+def test_rim_fade_option_reaches_the_named_contact_pairs(tmp_path):
+    """[options] rim_fade = {pair = width} sets Contact.tol_outside of the pairs it names
+    (the paper-sized study: the meniscofemoral pairs 0.1), the others keep Contact's 0.05;
+    an unknown pair, a width outside (0, contact_blend] or (0, 1), and a non-table are
+    refused with the file and the field."""
+    from msfe.fe.contact import Contact
+    from msfe.studies.study import trial_specs
+    from msfe.studies.trial import build_trial_model
+
+    fine = load_study(FE_MODELS / "default_knee" / "study.toml").options
+    assert fine["rim_fade"] == {"fm_medial": 0.1, "fm_lateral": 0.1}
+    opts = "[options]\nframes = 2\nrim_fade = { fm_medial = 0.2, tf_lateral = 0.07 }\n"
+    spec = trial_specs(load_study(study_file(tmp_path, options=opts)), tmp_path)[0]
+    fades = {i.name: i.tol_outside for i in build_trial_model(spec)[3].interactions
+             if isinstance(i, Contact)}
+    assert fades.pop("fm_medial") == 0.2 and fades.pop("tf_lateral") == 0.07
+    assert set(fades.values()) == {0.05} and len(fades) == 5
+    bad = [("rim_fade = { fm_middle = 0.1 }", r"rim_fade.fm_middle: no such contact pair"),
+           ("rim_fade = { fm_medial = 1.0 }", r"rim_fade.fm_medial = 1.0 must be a number in \(0, 1\)"),
+           ("contact_blend = 0.1\nrim_fade = { pf = 0.2 }", r"rim_fade.pf = 0.2 must be .* \(0, 0.1\]"),
+           ("rim_fade = { pf = true }", r"rim_fade.pf = True must be a number"),
+           ("rim_fade = 0.1", r"\[options\] rim_fade = 0.1 must be a dict")]
+    for text, msg in bad:
+        with pytest.raises(StudyError, match=msg) as err:
+            load_study(study_file(tmp_path, options=f"[options]\n{text}\n"))
+        assert "study.toml" in str(err.value)
+
+
 def test_solver_options_of_the_study_reach_the_trial_model(tmp_path):
     """[options] max_iter, late_on_stall, forecast and grow_after are the trial model's
     SolverOptions and stance_dt_max its stance step's dt_max

@@ -49,7 +49,8 @@ source, function, file contents and options is reused instead of remade.
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); stance_dt_max (s); max_iter, linear_solver,
 late_on_stall, forecast, grow_after (solver options);
-xdmf_every; contact_blend (the knee's contact pairs, Contact.blend).
+xdmf_every; contact_blend (the knee's contact pairs, Contact.blend); rim_fade (a table
+pair name -> Contact.tol_outside).
 
 Stages: (1) every trial's LoadHistory is made (MS trials) or read, checked (frame, units
 from its metadata; the axial force against the body weight) and plotted with its axial
@@ -90,6 +91,9 @@ OPTIONS = {  # key -> (type, meaning)
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
     "contact_blend": (float, "blend of contact tractions across master facet edges, 0 "
                              "(off, default) or 0.05-0.99 (docs/theory.md C22)"),
+    "rim_fade": (dict, "per contact pair, the width over which a point past its master's "
+                       "rim loses its force, in facet coordinates (Contact.tol_outside, "
+                       "default 0.05; docs/theory.md C20), e.g. { fm_medial = 0.1 }"),
 }
 # source -> (function of msfe.ms.loads, required path keys, optional path keys, other keys);
 # key -> meaning, for the error messages
@@ -359,6 +363,18 @@ def _options(path, o: dict) -> dict:
     if b != 0 and not 0.05 <= b < 1:  # Contact.blend: 0 or in [tol_outside, 1)
         raise StudyError(f"{path}: [options] contact_blend = {b!r} must be 0 (off) or in "
                          "[0.05, 1) (a band in facet coordinates, docs/theory.md C22)")
+    for pair, w in o.get("rim_fade", {}).items():
+        from msfe.knee.fe_model import CONTACT_PAIRS
+
+        names = [n for n, _, _ in CONTACT_PAIRS]
+        if pair not in names:
+            raise StudyError(f"{path}: [options] rim_fade.{pair}: no such contact pair; the "
+                             f"knee's are {names}")
+        num = isinstance(w, int | float) and not isinstance(w, bool)
+        # Contact: tol_outside <= blend where the blend is on
+        if not (num and (0 < w <= b if b else 0 < w < 1)):
+            raise StudyError(f"{path}: [options] rim_fade.{pair} = {w!r} must be a number in "
+                             f"(0, {'1)' if b == 0 else f'{b}] (contact_blend)'}")
     if "frames" in o and o["frames"] < 2:
         raise StudyError(f"{path}: [options] frames = {o['frames']} must be at least 2")
     return dict(o)
@@ -488,6 +504,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
                 dt_min=o.get("dt_min"), stance_dt_max=o.get("stance_dt_max"),
                 xdmf_every=int(o.get("xdmf_every", 1)),
                 contact_blend=float(o.get("contact_blend", 0.0)),
+                rim_fade={k: float(v) for k, v in o.get("rim_fade", {}).items()},
                 resume=resume, verbose=verbose))
     return specs
 

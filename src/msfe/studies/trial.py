@@ -42,6 +42,7 @@ class TrialSpec:
     stance_dt_max: float | None = None  # s, largest stance step (None: its increment)
     xdmf_every: int = 1
     contact_blend: float = 0.0  # Contact.blend of the knee's contact pairs (theory C22)
+    rim_fade: dict = field(default_factory=dict)  # pair name -> Contact.tol_outside (C20)
     resume: bool = False
     verbose: bool = True  # print the per-increment lines (worker processes)
 
@@ -119,12 +120,13 @@ def build_trial_model(spec: TrialSpec):
                              frames_per_increment=spec.frames_per_increment, damping=DAMPING)
     if spec.solver:
         model = replace(model, options=replace(model.options, **spec.solver))
-    if spec.contact_blend:
+    if spec.contact_blend or spec.rim_fade:
         from msfe.fe.contact import Contact
 
         for inter in model.interactions:
             if isinstance(inter, Contact):
-                inter.blend = float(spec.contact_blend)
+                inter.blend = float(spec.contact_blend) or inter.blend
+                inter.tol_outside = float(spec.rim_fade.get(inter.name, inter.tol_outside))
     if spec.dt_min is not None:
         model = replace(model, steps=[replace(s, dt_min=min(spec.dt_min, s.dt))
                                       for s in model.steps])
