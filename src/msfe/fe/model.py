@@ -220,8 +220,8 @@ class SolverOptions:
     # the last two steps each lowered it by < 30 % (solver.TAIL_RATIO). Such a residual is
     # at a floor (a contact point switching facets) and the iterations up to late_iters
     # move it by little (the coarse knee: 24 of 94 stance increments waited at 0.2-1.2 N
-    # for their 9th iteration); above the alternative tolerance nothing changes. On in the
-    # coarse knee's study, off for the paper-sized one (docs/theory.md section 4)
+    # for their 9th iteration); above the alternative tolerance nothing changes. On in
+    # both bundled knee studies (docs/theory.md section 4)
     late_on_stall: bool = False
     # abandon a solve early whose rate of convergence says it will not reach the
     # alternative tolerance within max_iter (Abaqus's I_R / I_C check): from

@@ -106,9 +106,10 @@ CONTACT_SMOOTH = 1e-3
 # waited for their 9th iteration): three coarse paths (rtol 0.9 / 1.0 / 1.2e-4) 590 / 589 /
 # 561 steps and 523 / 512 / 505 factorisations against 660 / 614 / 572 and 586 / 547 / 523
 # (late_iters 6 instead did as much, 589 / 588 / 571, but for every solve, not only stalls).
-# The coarse study turns it on (its study.toml); the knee's default keeps it off, since
-# the paper-sized knee's 20-min run reached t = 0.303 s with it (318 steps, 3 cut-backs)
-# against 0.315 s without (260 steps to t = 0.3025 s; one sample each)
+# Both bundled studies turn it on (their study.toml); the knee's default keeps it off. The
+# paper-sized knee's 20-min run reached t = 0.303 s with it (318 steps, 3 cut-backs)
+# against 0.315 s without (session 19, one sample each), but from t = 0.388 s on only
+# with it (and the meniscofemoral rim fade) did the stance get on (session 21)
 KNEE_OPTIONS = SolverOptions(rtol=1e-4, rtol_late=1e-3, force_scale="load", etol=None,
                              dtol=None, extrapolate=True, augment_at=10.0,
                              reuse_after_update=True, lagged_augment=True, tail_reuse=True)
