@@ -363,10 +363,11 @@ def _options(path, o: dict) -> dict:
     if b != 0 and not 0.05 <= b < 1:  # Contact.blend: 0 or in [tol_outside, 1)
         raise StudyError(f"{path}: [options] contact_blend = {b!r} must be 0 (off) or in "
                          "[0.05, 1) (a band in facet coordinates, docs/theory.md C22)")
-    for pair, w in o.get("rim_fade", {}).items():
+    if o.get("rim_fade"):
         from msfe.knee.fe_model import CONTACT_PAIRS
 
         names = [n for n, _, _ in CONTACT_PAIRS]
+    for pair, w in o.get("rim_fade", {}).items():
         if pair not in names:
             raise StudyError(f"{path}: [options] rim_fade.{pair}: no such contact pair; the "
                              f"knee's are {names}")
