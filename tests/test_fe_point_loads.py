@@ -42,7 +42,13 @@ def _model(point_loads=None, M_amp=None, free=("rz",)):
 
 
 def test_hanging_body_turns_to_the_closed_form_angle(tmp_path):
-    solve(_model(), str(tmp_path / "p.h5"))
+    # the force norm counts the moment residual over the body's radius (20 mm, the bob's
+    # distance), so the default rtol 1e-8 stops one quadratic iteration before 1e-9 rad
+    from dataclasses import replace
+
+    from msfe.fe.model import SolverOptions
+
+    solve(replace(_model(), options=SolverOptions(rtol=1e-12)), str(tmp_path / "p.h5"))
     r = read_results(tmp_path / "p.h5")
     th = r["rigid"]["rp"]["theta"][:, 2]
     t = r["time"]
