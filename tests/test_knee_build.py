@@ -395,7 +395,7 @@ def test_meniscal_edge_relief_follows_its_formula():
     from msfe.knee.build import shapes
 
     rec = load_recipe(COARSE)
-    men = shapes(rec)["meniscus_medial"]
+    men = replace(shapes(rec)["meniscus_medial"], horn_taper=0.0)  # the relief alone
     on = replace(men, relief_w=3.0, relief_rho=5.0)
     xc, hw, ho = men.femur.xc, men.femur.hw, men.femur.hw_o
     x = np.array([xc, xc + ho - 4.0, xc + ho - 1.5, xc + ho, xc + ho + 2.0, -(xc - hw) - 1.0])
@@ -406,12 +406,38 @@ def test_meniscal_edge_relief_follows_its_formula():
     R, PH = np.meshgrid(np.linspace(men.r_in, men.r_out, 9), np.linspace(*men.phi_range, 40))
     xm, zm = men.xz(R, PH)
     bot = men.bottom_y(xm, zm)
-    h = men.h_in + (men.h_out - men.h_in) * (R - men.r_in) / (men.r_out - men.r_in)
+    h = men.wedge_height(xm, zm, R)
     fem = men.femur.lower_surface_y(xm, zm, men.flex, men.dy, offset=men.gap)
     assert np.allclose(men.top_y(xm, zm, R), bot + np.minimum(h, fem - bot), atol=1e-12)
     lowered = men.top_y(xm, zm, R) - on.top_y(xm, zm, R)
     ref = np.minimum(h, fem - bot) - np.minimum(h, fem - on.edge_relief(xm) - bot)
     assert np.allclose(lowered, ref, atol=1e-12) and lowered.max() > 0.5
+
+
+def test_meniscal_horns_taper_to_their_tip_ratio():
+    """The wedge height's horn factor 1 - (1 - ratio) S(1 - delta / taper), S(t) = 3t^2 - 2t^3
+    (theory part G 2.4): the bundled knee's 25 deg / 0.6 give 0.6 at both tips (also a hair
+    into the opening), 0.8 half-way, 1 from 25 deg on; off (taper 0) is 1 everywhere."""
+    from dataclasses import replace
+
+    from msfe.knee.build import shapes
+
+    rec = load_recipe(COARSE)
+    for side in ("medial", "lateral"):
+        men = shapes(rec)[f"meniscus_{side}"]
+        assert np.isclose(men.horn_taper, np.deg2rad(25.0)) and men.horn_ratio == 0.6
+        a, b = men.phi_range
+        d = np.deg2rad([-1e-9, 0.0, 12.5, 25.0, 60.0])
+        ref = [0.6, 0.6, 0.8, 1.0, 1.0]
+        for phi in (a + d, b - d):
+            x, z = men.xz(0.5 * (men.r_in + men.r_out), phi)
+            assert np.allclose(men.horn_factor(x, z), ref, rtol=0, atol=1e-12)
+            assert np.all(replace(men, horn_taper=0.0).horn_factor(x, z) == 1.0)
+        # the factor scales the linear wedge h(r)
+        r = np.linspace(men.r_in, men.r_out, 5)
+        x, z = men.xz(r, a)
+        h = men.h_in + (men.h_out - men.h_in) * (r - men.r_in) / (men.r_out - men.r_in)
+        assert np.allclose(men.wedge_height(x, z, r), 0.6 * h, rtol=0, atol=1e-12)
 
 
 def test_condyle_outer_half_width_sets_the_cartilage_edges(coarse):

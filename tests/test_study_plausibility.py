@@ -55,11 +55,13 @@ def test_full_stance_pressures_and_load_sharing_are_plausible(study):
     st = m["stabilisation"]
     print("stabilisation shares:", st)
     assert st["AP"]["first"] < 0.10 and st["AP"]["second"] < 0.10
-    # the tibial cartilage carries the axial load within 10 % at the two axial peaks (the
-    # rest goes through the horn springs; the ligaments pull the femur onto the tibia)
+    # the tibial cartilage carries 90-120 % of the axial load at the two axial peaks: the
+    # ligaments and the patellar tendon pull the femur onto the tibia, the quadriceps pull
+    # lifts it, the horn springs take a share (measured 112 % / 107 % with the tapered
+    # horns, 106 % / 98 % before); the shares are accounted for below
     for pk in m["at_peaks"].values():
         tib = pk["medial"]["reaction_y"] + pk["lateral"]["reaction_y"]
-        assert abs(tib / pk["axial_N"] - 1.0) < 0.10, (tib, pk["axial_N"])
+        assert 0.90 < tib / pk["axial_N"] < 1.20, (tib, pk["axial_N"])
 
     # equilibrium of the whole model: applied loads + tibial bone reaction + what the
     # springs' fixed ends pass on + dashpots = 0 (each spring's fixed end is its end b, on
@@ -84,6 +86,18 @@ def test_full_stance_pressures_and_load_sharing_are_plausible(study):
     # toe-off, where the fast flexion starts increments far from equilibrium) or of the
     # joint reaction; measured at most 1.3 N, i.e. 5e-4 of the peak load
     err = np.linalg.norm(resid[st], axis=1)
+    # the issue's check: the summed tibial reaction under the two plateaus (the report's
+    # metric) equals the femoral axial force once the quadriceps pull on the patella, the
+    # ligaments', tendon's and horn springs' vertical pulls and the dashpots are counted
+    # (first peak: 2017 N axial, 2258 N tibial, shares -241 N)
+    for pk in m["at_peaks"].values():
+        i = int(pk["increment"])
+        tib = pk["medial"]["reaction_y"] + pk["lateral"]["reaction_y"]
+        shares = F[i, 1] - float(np.interp(t[i], t_lh, lh.F_femur[:, 1])) \
+            + vec[i, fixed_b, 1].sum() - damp[i, 1]
+        axial = -float(np.interp(t[i], t_lh, lh.F_femur[:, 1]))
+        print(f"t = {t[i]:.3f} s: tibial {tib:.0f} N, axial {axial:.0f} N, shares {shares:.0f} N")
+        assert abs(tib - (axial - shares)) < 1e-3 * axial, (tib, axial, shares)  # 1e-4 measured
     peak = float(np.linalg.norm(F[st], axis=1).max())
     print(f"equilibrium: largest |residual| {err.max():.3g} N, peak load {peak:.0f} N")
     assert err.max() < 1e-3 * peak

@@ -107,6 +107,8 @@ def shapes(rec: dict) -> dict:
             gap_tibia=r.get("pose.meniscus_gap", MENISCUS_GAP),
             relief_w=r.get(m + "edge_relief_width", EDGE_RELIEF[0]),
             relief_rho=r.get(m + "edge_relief_radius", EDGE_RELIEF[1]),
+            horn_taper=d2r(r.get(m + "horn_taper_deg", 0.0)),
+            horn_ratio=r.get(m + "horn_height_ratio", 1.0),
         )
     out["pose"] = {"flexion_deg": r["pose.flexion_deg"], "gap": gap, "femur_dy": dy}
     out["contact_xz"] = contact

@@ -287,7 +287,8 @@ class Meniscus:
     medial and lateral cartilage edges, d = max(|x| - (xc + hw_out), xc - hw - |x|) the
     distance outside the nearer edge: the meniscus falls away from the condyle over its last w mm and stays w^2 / (2 rho)
     below the extended surface beyond, so the edge of the condylar cartilage (a corner) does
-    not bear on the meniscus (docs/theory.md part G).
+    not bear on the meniscus. The wedge height tapers toward each horn tip (horn_factor:
+    the horns run out into their root attachments) (docs/theory.md part G).
     """
 
     plateau: Plateau
@@ -306,6 +307,8 @@ class Meniscus:
     gap_tibia: float = 0.0  # clearance above the tibial cartilage (the menisci rest on it)
     relief_w: float = 0.0  # mm, edge relief starts this far inside the condyle edges
     relief_rho: float = 5.0  # mm, radius of the relief's fall-away
+    horn_taper: float = 0.0  # rad of arc over which each horn's height tapers (0: off)
+    horn_ratio: float = 1.0  # wedge height at the horn tips, as a fraction of h(r)
 
     @property
     def phi_range(self):
@@ -318,9 +321,28 @@ class Meniscus:
     def bottom_y(self, x, z):
         return self.plateau.top_y(x, z) + self.gap_tibia
 
+    def horn_factor(self, x, z):
+        """1 - (1 - ratio) S(1 - delta / taper): the wedge height's factor, falling
+        smoothly (S(t) = 3t^2 - 2t^3) from 1 at `horn_taper` of arc from the nearer horn
+        tip to `horn_ratio` at the tip; delta is the angle from that tip."""
+        if self.horn_taper <= 0.0:
+            return np.ones_like(np.asarray(x, float))
+        a, b = self.phi_range
+        phi = np.arctan2(np.asarray(z) - self.cz, np.asarray(x) - self.cx)
+        def arc(d):  # |d| wrapped to [0, pi]: a point a hair into the opening is at a tip
+            return np.abs(np.mod(d + np.pi, 2.0 * np.pi) - np.pi)
+
+        delta = np.minimum(arc(phi - a), arc(b - phi))
+        t = np.clip(1.0 - delta / self.horn_taper, 0.0, 1.0)
+        return 1.0 - (1.0 - self.horn_ratio) * t * t * (3.0 - 2.0 * t)
+
+    def wedge_height(self, x, z, r):
+        h = self.h_in + (self.h_out - self.h_in) * (r - self.r_in) / (self.r_out - self.r_in)
+        return h * self.horn_factor(x, z)
+
     def top_y(self, x, z, r):
         bot = self.bottom_y(x, z)
-        h = self.h_in + (self.h_out - self.h_in) * (r - self.r_in) / (self.r_out - self.r_in)
+        h = self.wedge_height(x, z, r)
         # the femoral surface offset by gap along its radius (= its normal on the cylinder)
         fem = self.femur.lower_surface_y(x, z, self.flex, self.dy, offset=self.gap)
         return bot + np.minimum(h, fem - self.edge_relief(x) - bot)

@@ -50,6 +50,8 @@ _MENISCUS = {
     "horn_attachment_offset": (F, 0.0, 50.0, True),
     "edge_relief_width": (F, 0.0, 20.0, False),
     "edge_relief_radius": (F, 0.5, 100.0, False),
+    "horn_taper_deg": (F, 0.0, 120.0, False),
+    "horn_height_ratio": (F, 0.05, 1.0, False),
 }
 SCHEMA = {
     "model": {
