@@ -86,6 +86,10 @@ def test_full_stance_pressures_and_load_sharing_are_plausible(study):
     # toe-off, where the fast flexion starts increments far from equilibrium) or of the
     # joint reaction; measured at most 1.3 N, i.e. 5e-4 of the peak load
     err = np.linalg.norm(resid[st], axis=1)
+    peak = float(np.linalg.norm(F[st], axis=1).max())
+    print(f"equilibrium: largest |residual| {err.max():.3g} N, peak load {peak:.0f} N")
+    assert err.max() < 1e-3 * peak
+
     # the check: the summed tibial reaction under the two plateaus (the report's
     # metric) equals the femoral axial force once the quadriceps pull on the patella, the
     # ligaments', tendon's and horn springs' vertical pulls and the dashpots are counted
@@ -93,11 +97,8 @@ def test_full_stance_pressures_and_load_sharing_are_plausible(study):
     for pk in m["at_peaks"].values():
         i = int(pk["increment"])
         tib = pk["medial"]["reaction_y"] + pk["lateral"]["reaction_y"]
-        shares = F[i, 1] - float(np.interp(t[i], t_lh, lh.F_femur[:, 1])) \
-            + vec[i, fixed_b, 1].sum() - damp[i, 1]
         axial = -float(np.interp(t[i], t_lh, lh.F_femur[:, 1]))
+        shares = (float(np.interp(t[i], t_lh, lh.F_patella[:, 1]))
+                  + vec[i, fixed_b, 1].sum() - damp[i, 1])
         print(f"t = {t[i]:.3f} s: tibial {tib:.0f} N, axial {axial:.0f} N, shares {shares:.0f} N")
         assert abs(tib - (axial - shares)) < 1e-3 * axial, (tib, axial, shares)  # 1e-4 measured
-    peak = float(np.linalg.norm(F[st], axis=1).max())
-    print(f"equilibrium: largest |residual| {err.max():.3g} N, peak load {peak:.0f} N")
-    assert err.max() < 1e-3 * peak
