@@ -367,15 +367,15 @@ def _options(path, o: dict) -> dict:
         from msfe.knee.fe_model import CONTACT_PAIRS
 
         names = [n for n, _, _ in CONTACT_PAIRS]
-    for pair, w in o.get("rim_fade", {}).items():
-        if pair not in names:
-            raise StudyError(f"{path}: [options] rim_fade.{pair}: no such contact pair; the "
-                             f"knee's are {names}")
-        num = isinstance(w, int | float) and not isinstance(w, bool)
-        # Contact: tol_outside <= blend where the blend is on
-        if not (num and (0 < w <= b if b else 0 < w < 1)):
-            raise StudyError(f"{path}: [options] rim_fade.{pair} = {w!r} must be a number in "
-                             f"(0, {'1)' if b == 0 else f'{b}] (contact_blend)'}")
+        for pair, w in o["rim_fade"].items():
+            if pair not in names:
+                raise StudyError(f"{path}: [options] rim_fade.{pair}: no such contact pair; "
+                                 f"the knee's are {names}")
+            num = isinstance(w, int | float) and not isinstance(w, bool)
+            # Contact: tol_outside <= blend where the blend is on
+            if not (num and (0 < w <= b if b else 0 < w < 1)):
+                raise StudyError(f"{path}: [options] rim_fade.{pair} = {w!r} must be a number "
+                                 f"in (0, {'1)' if b == 0 else f'{b}] (contact_blend)'}")
     if "frames" in o and o["frames"] < 2:
         raise StudyError(f"{path}: [options] frames = {o['frames']} must be at least 2")
     return dict(o)
