@@ -73,11 +73,68 @@ def test_scatter_into_a_larger_pattern():
     U = sp.csr_matrix(np.array([[1.0, 1.0, 1.0], [0, 1.0, 1.0], [1.0, 0, 1.0]]))
     for f in (_scatter, _scatter_py):
         out = np.zeros(U.nnz)
-        assert f(A.indptr, A.indices, A.data, U.indptr, U.indices, out)
+        assert f(A.indptr, A.indices, A.data, U.indptr, U.indices, out) == 0
         assert np.array_equal(sp.csr_matrix((out, U.indices, U.indptr), shape=(3, 3)).toarray(),
                               A.toarray())
+        # U has an entry outside A's pattern in each of its 3 rows: those are left out,
+        # the others written
         out = np.zeros(A.nnz)
-        assert not f(U.indptr, U.indices, U.data, A.indptr, A.indices, out)  # U has more
+        V = sp.csr_matrix(np.array([[5.0, 6.0, 7.0], [0, 8.0, 9.0], [10.0, 0, 11.0]]))
+        assert f(V.indptr, V.indices, V.data, A.indptr, A.indices, out) == 3
+        assert np.array_equal(sp.csr_matrix((out, A.indices, A.indptr), shape=(3, 3)).toarray(),
+                              [[5.0, 0, 7.0], [0, 8.0, 0], [10.0, 0, 0]])
+
+
+@pytest.mark.parametrize("mixed", [False, True])
+def test_a_few_couplings_off_the_pattern_are_solved_without_a_new_analysis(monkeypatch, mixed):
+    """A tangent with entries outside the analysed pattern in a few rows (contact points on
+    new facets) is factorised without them and solved exactly by GMRES on the full matrix
+    (theory section 4): no new analysis, the solution of a direct solve. More rows than
+    PROJECT_ROWS off the pattern, or the projected solves' GMRES past an analysis's cost,
+    grow the pattern (a new analysis) as before."""
+    import scipy.sparse.linalg as spla
+
+    import msfe.fe.linear as L
+
+    if mixed:
+        monkeypatch.setattr(L, "MIXED_MIN_DOF", 0)
+    rng = np.random.default_rng(11)
+    n = 4000
+    base = (rng.integers(0, n, 300), rng.integers(0, n, 300))
+    lin = LinearSolver("pardiso", symmetric=False, threads=1, saddle_point=False, mixed=mixed)
+    tol = L.MIXED_RTOL if mixed else L.SOLVE_RTOL
+    lin.solve(_matrix(n, base, rng, False), rng.standard_normal(n))
+    assert lin.stats()["analyses"] == 1
+    # an analysis of this small matrix takes a few ms, GMRES about as long: the budget
+    # made ample, whatever the timing (the last part below sets it to nothing)
+    lin._pardiso.t_analyse = 1e9
+    # 6 new couplings (12 rows with their transposes): projected, exact
+    few = (np.r_[base[0], rng.integers(0, n, 6)], np.r_[base[1], rng.integers(0, n, 6)])
+    K = _matrix(n, few, rng, False)
+    b = rng.standard_normal(n)
+    x = lin.solve(K, b)
+    st = lin.stats()
+    assert st["analyses"] == 1 and st["projected_solves"] == 1 and st["projected_fails"] == 0
+    assert np.linalg.norm(K @ x - b) <= tol * np.linalg.norm(b)
+    ref = spla.spsolve(K.tocsc(), b)
+    assert np.linalg.norm(x - ref) < 1e-7 * np.linalg.norm(ref)
+    # the analysed pattern did not grow: the next matrix with those couplings projects too
+    x = lin.solve(K, b)
+    assert lin.stats()["analyses"] == 1 and lin.stats()["projected_solves"] == 2
+    # rows off the pattern beyond PROJECT_ROWS: the pattern grows
+    many = (np.r_[base[0], rng.integers(0, n, L.PROJECT_ROWS)],
+            np.r_[base[1], rng.integers(0, n, L.PROJECT_ROWS)])
+    K = _matrix(n, many, rng, False)
+    x = lin.solve(K, b)
+    assert lin.stats()["analyses"] == 2 and lin.stats()["projected_solves"] == 2
+    assert np.linalg.norm(K @ x - b) <= tol * np.linalg.norm(b)
+    # the projected solves' extra cost past an analysis's: the pattern grows
+    lin._pardiso.t_analyse = 0.0
+    K = _matrix(n, (np.r_[many[0], 7], np.r_[many[1], 3000]), rng, False)
+    x = lin.solve(K, b)
+    assert lin.stats()["analyses"] == 3 and lin.stats()["projected_solves"] == 2
+    assert np.linalg.norm(K @ x - b) <= tol * np.linalg.norm(b)
+    lin.release()
 
 
 def test_weighted_matching_only_for_saddle_point_systems():

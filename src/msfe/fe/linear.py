@@ -4,9 +4,11 @@
   (reordering, phase 11) is done on a pattern that only grows: each matrix is written into
   the union of the patterns seen so far (explicit zeros where it has no entry), so a
   Newton iteration whose contact couplings moved only factorises and solves (phase 23);
-  a new entry outside the union re-analyses the larger union. (On the coarse knee the
-  contact couplings changed the pattern at 160 of 193 solves and the analysis was 60 % of
-  the linear-solve time.) A solve whose relative residual |K x - b| / |b| exceeds 1e-8
+  a new entry outside the union re-analyses the larger union, unless it lies in a few
+  rows only: then the matrix without those entries is factorised on the analysed pattern
+  and the full one solved by GMRES preconditioned with it (PROJECT_ROWS). (On the coarse
+  knee the contact couplings changed the pattern at 160 of 193 solves and the analysis
+  was 60 % of the linear-solve time.) A solve whose relative residual |K x - b| / |b| exceeds 1e-8
   (a reordering and matching made on older values) is repeated after a fresh analysis.
   Symmetric-indefinite mode (mtype -2, upper triangle) when the tangent is symmetric, real
   unsymmetric (mtype 11) otherwise. With krylov=True a tangent is first solved by GMRES
@@ -80,10 +82,11 @@ def pardiso_available() -> bool:
     return True
 
 
-def _scatter_py(ap, ai, ax, up, ui, out) -> bool:
+def _scatter_py(ap, ai, ax, up, ui, out) -> int:
     """Write the CSR matrix (ap, ai, ax) into out, the values of the CSR pattern (up, ui)
-    (both with sorted column indices, no duplicates); False if an entry is not in it.
-    Threaded over rows under numba."""
+    (both with sorted column indices, no duplicates), leaving out the entries that are not
+    in it; returns the number of rows that had such entries. Threaded over rows under
+    numba."""
     n = len(ap) - 1
     missing = np.zeros(n, np.bool_)
     for r in _prange(n):
@@ -94,10 +97,10 @@ def _scatter_py(ap, ai, ax, up, ui, out) -> bool:
                 k += 1
             if k == ke or ui[k] != c:
                 missing[r] = True
-                break
+                continue
             out[k] = ax[j]
             k += 1
-    return not missing.any()
+    return int(missing.sum())
 
 
 def _strip_py(ap, ai, ax):
@@ -271,6 +274,17 @@ MIXED_MIN_DOF = 50_000
 # flops, factorisation 1.4x. The crossover lies between the two; 30k is a guess within it
 AMD_MAX_DOF = 30_000
 
+# a tangent with entries outside the analysed pattern in at most PROJECT_ROWS rows (a few
+# contact points onto new facets) is factorised without them, on the analysed pattern, and
+# solved exactly by GMRES preconditioned with that factorisation (at most PROJECT_MAXIT
+# iterations; the left-out part has low rank). The pattern grows (a new analysis) when that
+# fails, when more rows are off it, or once the projected solves' GMRES iterations have cost
+# as much as an analysis. Measured on 150 coarse stance tangents: 57 of the 97 growths had
+# <= 100 such rows, 2-8 iterations each (~8 ms per iteration there against a 0.065-0.09 s
+# analysis; the paper-sized knee's analysis takes ~1 s); above ~200 rows 10-20 and failures.
+PROJECT_ROWS = 100
+PROJECT_MAXIT = 10
+
 # the union of the contact couplings seen grows as the contact patches travel over the
 # stance (coarse knee: 16 % more entries than any one tangent by the end, and each
 # factorisation 50 % slower, 0.095 -> 0.142 s); at an increment's start the union is
@@ -329,6 +343,12 @@ class _Pardiso:
         self._refresh = False  # the last GMRES solve neared its budget: factorise next
         self.factorisations = self.krylov_solves = self.krylov_iters = self.krylov_fails = 0
         self._fails_in_row = 0
+        # projected solves (PROJECT_ROWS): their count, failures, and the wall time their
+        # GMRES has cost since the last analysis, against an analysis's (running mean)
+        self.projected = self.projected_fails = 0
+        self._proj_cost = self.projected_s = 0.0
+        self.t_analyse = None
+        self.t_refine = None  # running mean of a mixed-precision refinement's wall time (s)
 
     def _call(self, phase: int, M: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """pypardiso's call with the pattern's 1-based indices made once per analysis
@@ -360,32 +380,63 @@ class _Pardiso:
         return x.astype(np.float64) if single else x
 
     def _analyse(self, M: sp.csr_matrix):
+        t0 = time.perf_counter()
         self.s._check_A(M)
         self._ia = (M.indptr + 1).astype(np.int32)
         self._ja = (M.indices + 1).astype(np.int32)
         self._call(11, M, np.zeros((M.shape[0], 1)))
         self.analyses += 1
+        self._proj_cost = 0.0
+        dt = time.perf_counter() - t0
+        self.t_analyse = dt if self.t_analyse is None else 0.7 * self.t_analyse + 0.3 * dt
 
-    def _factor_solve(self, M: sp.csr_matrix, b: np.ndarray, check: bool):
+    def _factor_solve(self, M: sp.csr_matrix, b: np.ndarray, check: bool,
+                      projected: bool = False):
         """Factorise M and solve; None when the solution misses SOLVE_RTOL (checked in
-        double precision when `check`; always in mixed precision, by its refinement)."""
+        double precision when `check`; always in mixed precision, by its refinement).
+        projected: M is the tangent self._A without its entries off the analysed pattern
+        (PROJECT_ROWS); self._A is solved by refinement and GMRES preconditioned with M,
+        at most PROJECT_MAXIT iterations, and the wall time that costs beyond a plain
+        solve's is charged to the projected solves."""
         if self.mixed:
             self._call(22, M, np.zeros((M.shape[0], 1)))
             self.factorisations += 1
-            return self._refine(b)
+            t0 = time.perf_counter()
+            x = self._refine(b, PROJECT_MAXIT if projected else None)
+            dt = time.perf_counter() - t0
+            if projected:  # what the refinement of a matrix on its own pattern would not cost
+                self._charge(dt - (self.t_refine or 0.0))
+            else:
+                self.t_refine = dt if self.t_refine is None else 0.7 * self.t_refine + 0.3 * dt
+            return x
         x = self._call(23, M, b)
         self.factorisations += 1
         if check:
+            t0 = time.perf_counter()
             nb = float(np.linalg.norm(b))
-            if nb > 0 and not np.linalg.norm(self._matvec(x) - b) <= SOLVE_RTOL * nb:
-                return None
+            r = b - self._matvec(x)
+            nr = float(np.linalg.norm(r))
+            if nb > 0 and not nr <= SOLVE_RTOL * nb:
+                d = None
+                if projected and np.isfinite(nr):
+                    d, _, _ = gmres_right(self._matvec, lambda v: self._call(33, M, v), r,
+                                          SOLVE_RTOL * nb / nr, PROJECT_MAXIT)
+                x = None if d is None else x + d
+            if projected:
+                self._charge(time.perf_counter() - t0)
         return x
+
+    def _charge(self, dt: float):
+        """Add a projected solve's extra wall time to the run's and the analysis's account."""
+        dt = max(dt, 0.0)
+        self._proj_cost += dt
+        self.projected_s += dt
 
     def _matvec(self, v: np.ndarray) -> np.ndarray:
         A = self._A
         return _csr_matvec(A.indptr, A.indices, A.data, v)
 
-    def _refine(self, b: np.ndarray):
+    def _refine(self, b: np.ndarray, maxit: int | None = None):
         """x for the float32 factorisation and b by iterative refinement in float64
         (Wilkinson 1963; Higham 2002, ch. 12): x += solve(b - A x) while |b - A x| / |b|
         falls by at least half a step, then GMRES on the correction preconditioned by the
@@ -411,7 +462,8 @@ class _Pardiso:
         if not np.isfinite(rel):
             return None
         d, _, _ = gmres_right(self._matvec, lambda v: self._call(33, self._M, v), r,
-                              MIXED_RTOL * nb / float(np.linalg.norm(r)), KRYLOV_MAX)
+                              MIXED_RTOL * nb / float(np.linalg.norm(r)),
+                              KRYLOV_MAX if maxit is None else maxit)
         return None if d is None else x + d
 
     def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
@@ -466,9 +518,13 @@ class _Pardiso:
             U = self._U = None
         self._trim = False
         data = None
+        projected = False  # solved on the analysed pattern without entries off it
         if U is not None and U.shape == A.shape:
             data = np.zeros(U.nnz)
-            if not _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data):
+            off = _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
+            projected = 0 < off <= PROJECT_ROWS and self.t_analyse is not None \
+                and self._proj_cost < self.t_analyse
+            if off and not projected:
                 data = None
         fresh = data is None
         if fresh:  # grow the pattern: the union of the old one and this matrix's, in one
@@ -487,7 +543,14 @@ class _Pardiso:
             self._data32 = M.data.astype(np.float32)
         if fresh:
             self._analyse(M)
-        x = self._factor_solve(M, b, check=not fresh)
+        x = self._factor_solve(M, b, check=not fresh, projected=projected)
+        if projected:
+            if x is not None and np.all(np.isfinite(x)):
+                self.projected += 1
+            else:  # grow the pattern after all: a fresh analysis (it resets the account)
+                self.projected_fails += 1
+                self._proj_cost = np.inf
+                return self._direct(K, b)
         if x is None and not fresh:
             self._analyse(M)  # reordering / matching of older values: redo them
             x = self._factor_solve(M, b, check=False)
@@ -604,8 +667,9 @@ class LinearSolver:
     def stats(self) -> dict:
         """Pardiso's counts: analyses, factorisations (float64 fallbacks included), the
         GMRES solves, iterations and failed attempts of the krylov mode, whether it is in
-        mixed precision, its refinement steps and fallbacks (empty for the other
-        solvers)."""
+        mixed precision, its refinement steps and fallbacks, the projected solves and
+        their failures, their extra wall time and an analysis's (running mean; empty for
+        the other solvers)."""
         p = self._pardiso
         if p is None:
             return {}
@@ -614,7 +678,12 @@ class LinearSolver:
                 "factorisations": p.factorisations + (fb.factorisations if fb else 0),
                 "krylov_solves": p.krylov_solves, "krylov_iterations": p.krylov_iters,
                 "krylov_fails": p.krylov_fails, "mixed": p.mixed,
-                "refinements": p.refinements, "mixed_fallbacks": p.mixed_fallbacks}
+                "refinements": p.refinements, "mixed_fallbacks": p.mixed_fallbacks,
+                "projected_solves": p.projected + (fb.projected if fb else 0),
+                "projected_fails": p.projected_fails + (fb.projected_fails if fb else 0),
+                # their GMRES's wall time (beyond a plain refinement's), and an analysis's
+                "projected_extra_s": round(p.projected_s + (fb.projected_s if fb else 0.0), 2),
+                "analysis_s": round(p.t_analyse, 3) if p.t_analyse is not None else None}
 
     def _amg(self, K, b):
         import pyamg
