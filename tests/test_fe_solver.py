@@ -521,3 +521,36 @@ def test_a_step_starts_within_its_dt_max(tmp_path):
     s = solve(m, str(tmp_path / "r.h5"))
     dts = [lg.dt for lg in s.logs if lg.converged]
     assert dts[0] == pytest.approx(0.1) and max(dts) <= 0.1 + 1e-12 and len(dts) == 10
+
+
+@pytest.mark.parametrize("retry", [True, False])
+def test_a_failed_extrapolated_start_is_retried_from_the_plain_start_only_with_retry_plain(
+        monkeypatch, retry):
+    """SolverOptions.retry_plain: after the extrapolated start fails, the increment is tried
+    again from the plain start (the prescribed values put into the last state) at the same
+    dt; without it the failure goes straight back to the time-step control (a cut-back).
+    The attempts are recorded by their start: the guess, then the plain one or none."""
+    from dataclasses import replace
+
+    import msfe.fe.solver as S
+    from msfe.fe.solver import IncrementLog, RunSummary
+
+    mesh, m, system, x, hist = _unit_cube_system()
+    system.model = replace(m, options=replace(m.options, predictor=False, retry_plain=retry))
+    starts = []
+
+    def failing(system_, lin, x_start, x_try, xn, hist_, dt, t, summary, step):
+        starts.append(x_try.copy())
+        return False, x_try, None, None, IncrementLog(step, t, dt, [(1.0, 0.0)], False, "stub")
+
+    monkeypatch.setattr(S, "_iterate", failing)
+    guess = x + 0.01
+    ok, *_ = S.newton(system, None, x, x, hist, 0.1, 0.1, RunSummary(), 0, guess)
+    assert not ok
+    assert len(starts) == (2 if retry else 1)
+    g = guess.copy()
+    system.prescribe(g, 0.1)  # the guess with the prescribed values (the base's uz = 0)
+    assert np.abs(g - guess).max() > 0 and np.abs(g - x).max() > 0
+    np.testing.assert_allclose(starts[0], g)
+    if retry:
+        np.testing.assert_allclose(starts[1], x)

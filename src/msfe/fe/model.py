@@ -207,6 +207,13 @@ class SolverOptions:
     # where they were (a prescribed flexion then does not drive the femur rigidly into the
     # tibia); a failed start is retried from the plain start before a cut-back
     extrapolate: bool = False
+    # retry a failed extrapolated start from the plain start at the same dt (True), or cut
+    # back at once (False): the retry rescues an overshooting extrapolation (coarse knee:
+    # 3 of 4 retries converged, in 5-9 iterations) but costs a whole failed attempt where
+    # the increment is too large for either start (paper-sized knee's first 0.2 s of
+    # the run: 2 of 7 retries converged, the 5 others took 8-14 iterations each before the
+    # cut-back, after which the halved increments converged in 2-5)
+    retry_plain: bool = True
     max_iter: int = 15
     # alternative force tolerance once one Newton solve has taken late_iters iterations
     # (CalculiX's and Abaqus's R_p, used after I_P = 9 iterations in place of R_n): a

@@ -97,8 +97,10 @@ def newton(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary: RunSu
         if out[0]:
             return out
         # e.g. at contact onset, where the last increment's motion does not go on: retry
-        # from the plain start before cutting back
+        # from the plain start before cutting back (SolverOptions.retry_plain)
         _restore_states(system, saved)
+        if not opt.retry_plain:
+            return out
     if opt.predictor:
         x_pred = _predict(system, lin, x, xn, hist, dt, t, summary)
         if x_pred is not None:

@@ -48,7 +48,7 @@ source, function, file contents and options is reused instead of remade.
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); stance_dt_max (s); max_iter, linear_solver,
-late_on_stall, forecast, grow_after (solver options);
+late_on_stall, forecast, retry_plain, grow_after (solver options);
 xdmf_every; contact_blend (the knee's contact pairs, Contact.blend); rim_fade (a table
 pair name -> Contact.tol_outside).
 
@@ -86,6 +86,8 @@ OPTIONS = {  # key -> (type, meaning)
                             "once (SolverOptions.late_on_stall, default false)"),
     "forecast": (bool, "give up a Newton solve whose rate of convergence will not reach "
                        "the tolerance within max_iter (SolverOptions.forecast, default false)"),
+    "retry_plain": (bool, "retry a failed extrapolated start from the plain start before "
+                          "cutting back (SolverOptions.retry_plain, default true)"),
     "grow_after": (int, "consecutive easy increments before the time step grows "
                         "(SolverOptions.grow_after; Abaqus/Standard: 2)"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
@@ -491,7 +493,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
 
     o = study.options
     solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast",
-                                "grow_after") if k in o}
+                                "retry_plain", "grow_after") if k in o}
     specs = []
     for sub in study.subjects:
         for t in sub.trials:
