@@ -327,8 +327,11 @@ def test_large_strain_reaches_homogeneous_equilibrium():
     lam = 1 - d0 / H
     s_eq = -(MU6 * (lam * lam - 1) / lam + LM6 * np.log(lam) / lam)
     assert r.stress[-1] == pytest.approx(s_eq, rel=1e-6)
-    assert r.u_top[2:] == pytest.approx(-d0, rel=1e-9)  # fluid outflow = compression
-    assert r.u_top[1] == pytest.approx(-d0 * 100 / t0, rel=1e-9)
+    # fluid outflow = compression: the scheme conserves the fluid exactly, but BDF keeps a
+    # linear invariant only to its Newton tolerance with a finite-difference Jacobian, so
+    # to the integrator's rtol 1e-8 (scipy 1.17: 3.2e-9 at t0)
+    assert r.u_top[2:] == pytest.approx(-d0, rel=1e-8)
+    assert r.u_top[1] == pytest.approx(-d0 * 100 / t0, rel=1e-8)
 
 
 def test_large_strain_grid_convergence():
