@@ -194,6 +194,19 @@ def _merge_row(ia, da, a, ae, ib, db, b, be, keep, masked, ind, dat, k, write):
     """Merge one row of A (entries at kept columns only when masked) with one row of B;
     the number of merged entries, written from position k when write."""
     c = 0
+    if b >= be:  # most rows: nothing of B, A's (kept) entries copied without the merge's
+        # comparisons
+        if not masked:
+            if write:
+                for i in range(ae - a):
+                    ind[k + i], dat[k + i] = ia[a + i], da[a + i]
+            return ae - a
+        for i in range(a, ae):
+            if keep[ia[i]]:
+                if write:
+                    ind[k + c], dat[k + c] = ia[i], da[i]
+                c += 1
+        return c
     while True:
         if masked:
             while a < ae and not keep[ia[a]]:
@@ -218,10 +231,9 @@ def _merge_row(ia, da, a, ae, ib, db, b, be, keep, masked, ind, dat, k, write):
 
 
 @nb.njit(cache=True, parallel=True)
-def _merge_rows(n, pa, ia, da, bs, be, ib, db, keep, masked):
-    """Row r of A merged with B's entries bs[r]:be[r] (sorted, distinct columns), every
-    row (A's masked as in _merge_row): counted, then filled, each pass threaded over rows.
-    Returns the CSR arrays (indptr in A's index type)."""
+def _merge_count(n, pa, ia, da, bs, be, ib, db, keep, masked):
+    """Row pointers of the merge of row r of A (A's masked as in _merge_row) with B's
+    entries bs[r]:be[r] (sorted, distinct columns), every row; threaded over rows."""
     cnt = np.zeros(n + 1, dtype=np.int64)
     dummy_i = np.empty(0, dtype=ia.dtype)
     dummy_d = np.empty(0)
@@ -231,28 +243,51 @@ def _merge_rows(n, pa, ia, da, bs, be, ib, db, keep, masked):
                                 dummy_i, dummy_d, 0, False)
     for r in range(n):
         cnt[r + 1] += cnt[r]
-    ind = np.empty(cnt[n], dtype=ia.dtype)
-    dat = np.empty(cnt[n])
+    return cnt
+
+
+@nb.njit(cache=True, parallel=True)
+def _merge_fill(n, pa, ia, da, bs, be, ib, db, keep, masked, cnt, ind, dat):
     for r in nb.prange(n):
         ae = pa[r + 1] if (not masked or keep[r]) else pa[r]
         _merge_row(ia, da, pa[r], ae, ib, db, bs[r], be[r], keep, masked, ind, dat,
                    cnt[r], True)
+
+
+def _merge_rows(n, pa, ia, da, bs, be, ib, db, keep, masked):
+    """Row r of A merged with B's entries bs[r]:be[r], every row: counted, then filled
+    (_merge_count, _merge_fill). Returns the CSR arrays (indptr in A's index type). The
+    output is allocated here, by numpy, not inside the compiled passes: numpy advises
+    the kernel to back large arrays with huge pages, numba's allocator does not, and on
+    this machine (transparent huge pages on madvise only) the first touch of a
+    paper-sized tangent's 100 MB in 4 kB pages took longer than the merge itself (the
+    merge 56 -> 20 ms, a copy of the matrix: 10 ms)."""
+    cnt = _merge_count(n, pa, ia, da, bs, be, ib, db, keep, masked)
+    ind = np.empty(cnt[n], dtype=ia.dtype)
+    dat = np.empty(cnt[n])
+    _merge_fill(n, pa, ia, da, bs, be, ib, db, keep, masked, cnt, ind, dat)
     return cnt.astype(pa.dtype), ind, dat
 
 
-@nb.njit(cache=True)
 def _csr_union_add(n, pa, ia, da, pb, ib, db, keep, masked):
     """A + B on the union of the patterns (both canonical CSR); with masked, A's entries
     outside the rows and columns where keep holds are left out."""
     return _merge_rows(n, pa, ia, da, pb[:n], pb[1:], ib, db, keep, masked)
 
 
-@nb.njit(cache=True, parallel=True)
 def _csr_add_coo(n, pa, ia, da, rows, cols, vals, keep, masked):
     """A + B for B given as COO triplets (duplicates summed), on the union of the patterns
     (A canonical CSR); with masked, A's entries outside the rows and columns where keep
     holds are left out. B is put in row-major order with sorted columns, duplicates
-    summed, then each row merged with A's (_merge_rows)."""
+    summed (_coo_rows), then each row merged with A's (_merge_rows)."""
+    bp, be, bi, bd = _coo_rows(n, rows, cols, vals, ia[:0])
+    return _merge_rows(n, pa, ia, da, bp[:n], be, bi, bd, keep, masked)
+
+
+@nb.njit(cache=True, parallel=True)
+def _coo_rows(n, rows, cols, vals, itype):
+    """COO triplets in row-major order with sorted columns, duplicates summed in place:
+    (row pointers, end of each row's distinct entries, columns in itype's type, values)."""
     m = len(rows)
     # row-major order with columns sorted: counting sort by column, then a stable one by
     # row (two linear passes; a comparison sort per row took 3x as long)
@@ -271,7 +306,7 @@ def _csr_add_coo(n, pa, ia, da, rows, cols, vals, keep, masked):
     for r in range(n):
         bp[r + 1] += bp[r]
     fill = bp[:n].copy()
-    bi = np.empty(m, dtype=ia.dtype)
+    bi = np.empty(m, dtype=itype.dtype)
     bd = np.empty(m)
     for t in range(m):
         k = by_col[t]
@@ -288,7 +323,7 @@ def _csr_add_coo(n, pa, ia, da, rows, cols, vals, keep, masked):
                 bi[w], bd[w] = bi[i], bd[i]
                 w += 1
         be[r] = w
-    return _merge_rows(n, pa, ia, da, bp[:n], be, bi, bd, keep, masked)
+    return bp, be, bi, bd
 
 
 def csr(data, indices, indptr, shape, canonical_format=False) -> sp.csr_matrix:
