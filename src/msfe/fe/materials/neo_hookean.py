@@ -22,18 +22,21 @@ def point(F, params, aux, h_old, h_new, dt, sig, c):
         + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0])
     )
     lnJ = np.log(J)
-    b = np.empty((3, 3))  # F F^T written out: a 3x3 matmul allocates inside the kernel
-    for i in range(3):
-        for j in range(i, 3):
-            b[i, j] = F[i, 0] * F[j, 0] + F[i, 1] * F[j, 1] + F[i, 2] * F[j, 2]
+    # b = F F^T, its six entries as scalars (an array would be allocated at every point)
+    b00 = F[0, 0] * F[0, 0] + F[0, 1] * F[0, 1] + F[0, 2] * F[0, 2]
+    b11 = F[1, 0] * F[1, 0] + F[1, 1] * F[1, 1] + F[1, 2] * F[1, 2]
+    b22 = F[2, 0] * F[2, 0] + F[2, 1] * F[2, 1] + F[2, 2] * F[2, 2]
+    b01 = F[0, 0] * F[1, 0] + F[0, 1] * F[1, 1] + F[0, 2] * F[1, 2]
+    b12 = F[1, 0] * F[2, 0] + F[1, 1] * F[2, 1] + F[1, 2] * F[2, 2]
+    b02 = F[0, 0] * F[2, 0] + F[0, 1] * F[2, 1] + F[0, 2] * F[2, 2]
     a = mu / J
     s0 = (lam * lnJ - mu) / J
-    sig[0] = a * b[0, 0] + s0
-    sig[1] = a * b[1, 1] + s0
-    sig[2] = a * b[2, 2] + s0
-    sig[3] = a * b[0, 1]
-    sig[4] = a * b[1, 2]
-    sig[5] = a * b[0, 2]
+    sig[0] = a * b00 + s0
+    sig[1] = a * b11 + s0
+    sig[2] = a * b22 + s0
+    sig[3] = a * b01
+    sig[4] = a * b12
+    sig[5] = a * b02
     l1 = lam / J
     m1 = (mu - lam * lnJ) / J
     isotropic_tangent(c, l1, m1)
