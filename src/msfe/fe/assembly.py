@@ -257,14 +257,15 @@ def _merge_fill(n, pa, ia, da, bs, be, ib, db, keep, masked, cnt, ind, dat):
 def _merge_rows(n, pa, ia, da, bs, be, ib, db, keep, masked):
     """Row r of A merged with B's entries bs[r]:be[r], every row: counted, then filled
     (_merge_count, _merge_fill). Returns the CSR arrays (indptr in A's index type). The
-    output is allocated here, by numpy, not inside the compiled passes: numpy advises
-    the kernel to back large arrays with huge pages, numba's allocator does not, and on
-    this machine (transparent huge pages on madvise only) the first touch of a
-    paper-sized tangent's 100 MB in 4 kB pages took longer than the merge itself (the
-    merge 56 -> 20 ms, a copy of the matrix: 10 ms)."""
+    output is allocated and touched here, by numpy (zeros), not inside the compiled
+    passes: numba's allocator gave the merge fresh 4 kB pages to fault in from its
+    threads, numpy advises huge pages for large arrays (a paper-sized tangent's merge in
+    a loop: 56-60 ms with numba's allocation, 30-32 ms with numpy's; a copy of the matrix
+    10 ms; the touch adds ~10 ms, repaid in a run: see zeros).
+    """
     cnt = _merge_count(n, pa, ia, da, bs, be, ib, db, keep, masked)
-    ind = np.empty(cnt[n], dtype=ia.dtype)
-    dat = np.empty(cnt[n])
+    ind = zeros(cnt[n], dtype=ia.dtype)
+    dat = zeros(cnt[n])
     _merge_fill(n, pa, ia, da, bs, be, ib, db, keep, masked, cnt, ind, dat)
     return cnt.astype(pa.dtype), ind, dat
 
@@ -324,6 +325,21 @@ def _coo_rows(n, rows, cols, vals, itype):
                 w += 1
         be[r] = w
     return bp, be, bi, bd
+
+
+def zeros(shape, dtype=np.float64) -> np.ndarray:
+    """np.zeros for a large array that threaded compiled loops fill next (merged CSR
+    arrays, the linear solver's pattern values): its pages are touched here, by numpy's
+    sequential fill, instead of on first write inside the loop, where the page faults of
+    fresh memory (np.zeros maps it lazily) cost more. Measured in a paper-sized stance run
+    (cProfile, the same 9 increments resumed): a tangent merge's fill 93 -> 21 ms per call
+    plus 29 ms for this touch, the linear solver's scatter 53 -> 13.5 ms. In a tight loop
+    that gets the same freed memory back the faults vanish and the touch only costs its
+    ~10 ms per 100 MB; the element tangent values (System.evaluate) are left lazy: touched
+    first, the per-call times in the run did not change."""
+    a = np.empty(shape, dtype)
+    a.fill(0)
+    return a
 
 
 def csr(data, indices, indptr, shape, canonical_format=False) -> sp.csr_matrix:

@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from msfe.fe.assembly import add_keep_pattern, canonical, csr
+from msfe.fe.assembly import add_keep_pattern, canonical, csr, zeros
 
 
 class LinearSolverError(RuntimeError):
@@ -520,7 +520,7 @@ class _Pardiso:
         data = None
         projected = False  # solved on the analysed pattern without entries off it
         if U is not None and U.shape == A.shape:
-            data = np.zeros(U.nnz)
+            data = zeros(U.nnz)  # touched before the threaded scatter (assembly.zeros)
             off = _scatter(A.indptr, A.indices, A.data, U.indptr, U.indices, data)
             projected = 0 < off <= PROJECT_ROWS and self.t_analyse is not None \
                 and self._proj_cost < self.t_analyse
