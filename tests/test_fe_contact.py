@@ -95,6 +95,38 @@ def test_contact_tangent_matches_finite_differences(kw, shift):
     assert np.allclose(Kb, Kb.T, atol=1e-9 * np.abs(Kb).max()) != in_band
 
 
+def test_points_on_the_same_dofs_share_their_entries():
+    """_assemble writes the block of a contact point whose DOFs are those of the point
+    before (the Gauss points of one slave face on one facet) into that point's entries:
+    the dense residual and tangent equal those of the points assembled one at a time, with
+    fewer triplets."""
+    c = C.Contact("c", slave="top.zmin", master="bottom.zmax", augmented=False,
+                  integration="gauss", n_gauss=2, blend=0.1)
+    system = System(_two_blocks([c]))
+    n = system.pattern.n
+    x = _state_in_contact(system, np.random.default_rng(8), (0.17, 0.09))
+    c.lam = np.random.default_rng(9).uniform(0.0, 0.2, len(c.lam))
+    R, K = _dense(c.evaluate(system, x, 1.0, True), n)
+    xc = c._coords(system, x)
+    xs, nrm = c._points(xc)
+    facet, xi, _ = c._search(xc)
+    lam = c._lam_points()
+    Rs, Ks, m = np.zeros(n), np.zeros((n, n)), 0
+    for a in range(len(xs)):
+        k = slice(a, a + 1)
+        ri, rv, rows, cols, vals, _ = C._assemble(
+            xs[k], nrm[k], xc, c.pn[k], c.pw[k], c.fm, c._neighbours(), facet[k], xi[k],
+            c.parea[k], c.peps[k], lam[k], True, c._g_touch, c._w, c.radius, c.blend,
+            c.tol_outside)
+        np.add.at(Rs, ri, rv)
+        np.add.at(Ks, (rows, cols), vals)
+        m += len(rows)
+    assert np.abs(R).max() > 0
+    assert np.abs(R - Rs).max() <= 1e-14 * np.abs(R).max()
+    assert np.abs(K - Ks).max() <= 1e-14 * np.abs(K).max()
+    assert len(c.evaluate(system, x, 1.0, True).K_rows) < 0.8 * m  # here 7920 of 11376
+
+
 def test_point_kernel_hessian_matches_finite_differences():
     """d2g/dq2 of the closest-point gap, curved (twisted) facet, slave point on a face."""
     rng = np.random.default_rng(0)

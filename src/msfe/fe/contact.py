@@ -563,6 +563,12 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
     Kt = np.zeros((dmax, dmax))
     Rt = np.zeros(dmax)
     dofs = np.empty(dmax, np.int64)
+    # a point whose DOFs are those of the last one written (the Gauss points of one slave
+    # face on the same facets) adds its block to that one's entries instead of writing new
+    # ones: the paper-sized knee's stance tangents had 2.5M contact triplets
+    last = np.empty(dmax, np.int64)
+    d_last = -1
+    qR0 = qK0 = 0  # where the last point's entries start
     qR = 0
     qK = 0
     for a in range(npt):
@@ -577,6 +583,12 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
             for cc in range(4):
                 for k in range(3):
                     dofs[o + 12 * i + 3 * cc + k] = 3 * fm[CF[a, i], cc] + k
+        same = dt_ == d_last
+        if same:
+            for r in range(dt_):
+                if dofs[r] != last[r]:
+                    same = False
+                    break
         Rt[:dt_] = 0.0
         if want_K:
             Kt[:dt_, :dt_] = 0.0
@@ -619,7 +631,17 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
                             continue
                         for col in range(dt_):
                             Kt[r, col] += gi * Ex[j, col]
+        if same:
+            for r in range(dt_):
+                R_val[qR0 + r] += Rt[r]
+            if want_K:
+                for r in range(dt_):
+                    for col in range(dt_):
+                        vals[qK0 + r * dt_ + col] += Kt[r, col]
+            continue
+        qR0, qK0, d_last = qR, qK, dt_
         for r in range(dt_):
+            last[r] = dofs[r]
             R_idx[qR + r] = dofs[r]
             R_val[qR + r] = Rt[r]
         qR += dt_
@@ -630,7 +652,7 @@ def _assemble(xs, nrm, xc, pn, pw, fm, fadj, facet, xi, area, eps, lam, want_K, 
                     cols[qK] = dofs[col]
                     vals[qK] = Kt[r, col]
                     qK += 1
-    return R_idx, R_val, rows, cols, vals, p
+    return R_idx[:qR], R_val[:qR], rows[:qK], cols[:qK], vals[:qK], p
 
 
 @nb.njit(cache=True)
