@@ -320,6 +320,40 @@ def test_mixed_precision_refines_to_the_float64_accuracy(monkeypatch, symmetric)
     lin.release()
 
 
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_mixed_precision_stops_its_refinement_at_the_requested_accuracy(monkeypatch, symmetric):
+    """An inexact-Newton solve (rtol above MIXED_RTOL) ends its refinement once
+    |K x - b| <= rtol |b|: fewer refinement steps than the full one on the same matrix, a
+    residual within rtol but above MIXED_RTOL; rtol below MIXED_RTOL still stops at
+    MIXED_RTOL; a resolve takes the same argument."""
+    import msfe.fe.linear as L
+
+    monkeypatch.setattr(L, "MIXED_MIN_DOF", 0)
+    n = 4000
+    rng = np.random.default_rng(7)
+    K = _laplacian_1d(n) + _matrix(n, (rng.integers(0, n, 50), rng.integers(0, n, 50)), rng,
+                                   symmetric) * 1e-3
+    b = rng.standard_normal(n)
+
+    def run(rtol):
+        lin = LinearSolver("pardiso", symmetric=symmetric, threads=1, mixed=True)
+        x = lin.solve(K, b, rtol)
+        rel = np.linalg.norm(K @ x - b) / np.linalg.norm(b)
+        x2 = lin.resolve(b, rtol)
+        rel2 = np.linalg.norm(K @ x2 - b) / np.linalg.norm(b)
+        steps = lin.stats()["refinements"]
+        lin.release()
+        return rel, rel2, steps
+
+    full, full2, n_full = run(0.0)
+    assert full <= L.MIXED_RTOL and full2 <= L.MIXED_RTOL
+    loose, loose2, n_loose = run(1e-4)  # the float32 solve alone gives ~1e-5 here
+    assert L.MIXED_RTOL < loose <= 1e-4 and loose2 <= 1e-4
+    assert n_loose < n_full
+    tight, _, _ = run(1e-14)  # asks for more than float64 refinement gives: MIXED_RTOL
+    assert tight <= L.MIXED_RTOL
+
+
 def test_mixed_precision_falls_back_to_float64(monkeypatch):
     """A matrix of condition ~4e9 is beyond float32 (its refinement does not converge): it
     is solved by a float64 factorisation, the next modified-Newton resolve uses that one,

@@ -259,6 +259,8 @@ def gmres_right(matvec, precond, b: np.ndarray, rtol: float, maxit: int):
 # in float64 take |K x - b| / |b| from 1.6e-3 to 6e-11 (~0.1 s each)
 SOLVE_RTOL = 1e-8  # a solve with a reused reordering and matching: redone above this
 MIXED_RTOL = 1e-10  # |K x - b| / |b| the refinement reaches (the float64 solves' ~1e-12)
+# unless the caller asks for less (LinearSolver.solve's rtol: an inexact Newton step whose
+# linear residual is far below the Newton tolerance, Eisenstat & Walker 1996)
 REFINE_MAX = 8  # refinement steps at most before GMRES takes over
 MIXED_GIVE_UP = 3  # this many fallbacks to float64 in a row: float64 for the rest of the run
 # systems smaller than this are factorised in float64 even with mixed=True: on the coarse
@@ -349,6 +351,7 @@ class _Pardiso:
         self._proj_cost = self.projected_s = 0.0
         self.t_analyse = None
         self.t_refine = None  # running mean of a mixed-precision refinement's wall time (s)
+        self.rtol = 0.0  # the current solve's requested accuracy (LinearSolver.solve)
 
     def _call(self, phase: int, M: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
         """pypardiso's call with the pattern's 1-based indices made once per analysis
@@ -444,13 +447,14 @@ class _Pardiso:
         nb = float(np.linalg.norm(b))
         if nb == 0.0:
             return np.zeros_like(b, dtype=np.float64)
+        target = max(MIXED_RTOL, self.rtol)
         x = self._call(33, self._M, b)
         r = b - self._matvec(x)
         rel = float(np.linalg.norm(r)) / nb
         for _ in range(REFINE_MAX):
             if not np.isfinite(rel):
                 return None
-            if rel <= MIXED_RTOL:
+            if rel <= target:
                 return x
             x1 = x + self._call(33, self._M, r)
             self.refinements += 1
@@ -462,11 +466,12 @@ class _Pardiso:
         if not np.isfinite(rel):
             return None
         d, _, _ = gmres_right(self._matvec, lambda v: self._call(33, self._M, v), r,
-                              MIXED_RTOL * nb / float(np.linalg.norm(r)),
+                              target * nb / float(np.linalg.norm(r)),
                               KRYLOV_MAX if maxit is None else maxit)
         return None if d is None else x + d
 
-    def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    def solve(self, K: sp.csr_matrix, b: np.ndarray, rtol: float = 0.0) -> np.ndarray:
+        self.rtol = rtol  # what the mixed-precision refinement may stop at (above MIXED_RTOL)
         if self.krylov and self._M is not None and not self._refresh and K.shape == self._M.shape:
             x = self._krylov(K, b)
             if x is not None:
@@ -590,9 +595,10 @@ class _Pardiso:
         by more than TRIM_GROWTH over it (called at the start of an increment)."""
         self._trim = True
 
-    def resolve(self, b: np.ndarray) -> np.ndarray | None:
+    def resolve(self, b: np.ndarray, rtol: float = 0.0) -> np.ndarray | None:
         """Solve with the last factorisation (phase 33): a modified-Newton step; None
-        where mixed precision's refinement does not reach MIXED_RTOL."""
+        where mixed precision's refinement does not reach max(MIXED_RTOL, rtol)."""
+        self.rtol = rtol
         if self._last_fallback:
             return self._fallback.resolve(b)
         if self.mixed:
@@ -632,14 +638,17 @@ class LinearSolver:
             return self.kind
         return "pardiso" if (n > 3000 and pardiso_available()) else "superlu"
 
-    def solve(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    def solve(self, K: sp.csr_matrix, b: np.ndarray, rtol: float = 0.0) -> np.ndarray:
+        """x with K x = b. rtol: the relative residual |K x - b| / |b| the caller needs;
+        only mixed-precision Pardiso stops its refinement earlier for it (it reaches
+        MIXED_RTOL otherwise), the other solvers solve as accurately as they can."""
         kind = self._choose(K.shape[0])
         if kind == "pardiso":
             if self._pardiso is None:
                 self._pardiso = _Pardiso(self.symmetric, self.threads, self.saddle_point,
                                          self.krylov, self.mixed and K.shape[0] >= MIXED_MIN_DOF,
                                          K.shape[0])
-            x = self._pardiso.solve(K, b)
+            x = self._pardiso.solve(K, b, rtol)
         elif kind == "superlu":
             x = spla.splu(K.tocsc(), permc_spec="COLAMD").solve(b)
         else:
@@ -656,12 +665,12 @@ class LinearSolver:
         if self._pardiso is not None:
             self._pardiso.trim_pattern()
 
-    def resolve(self, b: np.ndarray) -> np.ndarray | None:
+    def resolve(self, b: np.ndarray, rtol: float = 0.0) -> np.ndarray | None:
         """x for the last factorised matrix and a new right-hand side (Pardiso only; None
-        when there is no factorisation to reuse)."""
+        when there is no factorisation to reuse); rtol as in solve."""
         if self._pardiso is None or self._pardiso._M is None:
             return None
-        x = self._pardiso.resolve(b)
+        x = self._pardiso.resolve(b, rtol)
         return x if x is not None and np.all(np.isfinite(x)) else None
 
     def stats(self) -> dict:
