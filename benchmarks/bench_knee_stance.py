@@ -194,6 +194,12 @@ def main():
         # predicted start retried from the plain one, and the attempts cut back)
         done = sum(len(lg.residuals) - 1 for lg in summary.logs if lg.converged)
         out["iterations_in_failed_attempts"] = summary.iterations - done
+        # every Newton solve's force residuals and line-search steps, the failed ones with
+        # their reason: what a change of the time-step or forecast rules is judged on
+        out["attempts"] = [{"t": round(lg.t, 7), "dt": float(f"{lg.dt:.4g}"), "ok": lg.converged,
+                            "R": [float(f"{a:.3g}") for a, _ in lg.residuals],
+                            "s": [round(v, 3) for v in lg.steps], "tol": float(f"{lg.tol[0]:.3g}"),
+                            "reason": lg.reason[:120]} for lg in summary.logs]
     out["late_accepted"] = sum("alternative tolerance" in ln for ln in lines)
     # where and why the time step was cut (each failed attempt costs up to max_iter solves)
     out["cutback_lines"] = [ln.strip()[:200] for ln in lines if "cut back" in ln]

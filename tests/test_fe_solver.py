@@ -322,15 +322,18 @@ def test_late_on_stall_accepts_a_floor_below_the_alternative_tolerance_when_it_s
     assert min(r1) > 1e-3  # still the floor, never below the jump
 
 
-def test_forecast_ends_a_solve_that_would_not_converge_within_max_iter(tmp_path):
+def test_forecast_ends_a_solve_that_would_not_converge_within_max_iter(tmp_path, monkeypatch):
     """SolverOptions.forecast (Abaqus's I_R / I_C check): a floor above the alternative
     tolerance (the jump of 1e-3 N against 1e-5 of the load) is given up after
     FORECAST_AFTER iterations instead of max_iter = 30, with the rate in the diagnosis;
-    the run without it spends the whole 30 on each attempt."""
+    the run without it spends the whole 30 on each attempt. (The line-search rule, which
+    ends this solve one iteration earlier, is off here: the next test.)"""
     from dataclasses import replace
 
+    import msfe.fe.solver as S
     from msfe.fe.solver import FORECAST_AFTER
 
+    monkeypatch.setattr(S, "LS_STALL_STEPS", 100)
     base, jump = _jump_cube(tmp_path, rtol_late=1e-5)
     out = {}
     for fc in (False, True):
@@ -344,6 +347,33 @@ def test_forecast_ends_a_solve_that_would_not_converge_within_max_iter(tmp_path)
     assert "per iteration" in lg1.reason and "within 30 iterations" in lg1.reason
     assert r"largest residual at DOFs" in lg1.reason
     assert out[True].iterations < out[False].iterations / 2
+
+
+def test_forecast_ends_a_solve_whose_line_search_keeps_cutting_its_steps(tmp_path, monkeypatch):
+    """The forecast's line-search rule: the jump's floor (1e-3 N, ~100x the alternative
+    tolerance) makes the line search cut the steps after the 4th to s <= 0.1; at the
+    first run of LS_STALL_STEPS such steps the solve is given up, before the rate rule's
+    FORECAST_AFTER, with that reason. With the floor inside the band (LS_STALL_BAND
+    raised to 1e3) the same solve runs on to the rate rule."""
+    from dataclasses import replace
+
+    import msfe.fe.solver as S
+
+    base, jump = _jump_cube(tmp_path, rtol_late=1e-5)
+    m = replace(base, interactions=[jump], options=replace(base.options, forecast=True))
+    with pytest.raises(ConvergenceError) as err:
+        solve(m, str(tmp_path / "ls.h5"))
+    lg = err.value.summary.logs[-1]
+    s = np.asarray(lg.steps)
+    assert len(lg.residuals) - 1 < S.FORECAST_AFTER
+    assert np.all(s[-S.LS_STALL_STEPS:] < S.LS_STALL_S)
+    assert not np.all(s[-S.LS_STALL_STEPS - 1:] < S.LS_STALL_S)  # given up at the first run
+    assert "the line search cut the last 3 Newton steps" in lg.reason
+    monkeypatch.setattr(S, "LS_STALL_BAND", 1e3)
+    with pytest.raises(ConvergenceError) as err:
+        solve(m, str(tmp_path / "band.h5"))
+    lg = err.value.summary.logs[-1]
+    assert len(lg.residuals) - 1 == S.FORECAST_AFTER and "per iteration" in lg.reason
 
 
 def test_forecast_leaves_a_floor_below_the_alternative_tolerance_to_late_iters(tmp_path):
@@ -492,6 +522,53 @@ def test_dt_grows_after_grow_after_consecutive_easy_increments(tmp_path, grow_af
         solve(model(0), str(tmp_path / "bad.h5"))
 
 
+def test_cut_ceiling_keeps_dt_below_the_dt_that_failed(tmp_path, monkeypatch):
+    """SolverOptions.cut_ceiling: every attempt with dt > 0.3 fails (a stand-in for a
+    contact change the increment cannot cross). Without the ceiling dt grows back past
+    0.3 two easy increments after each cut-back; with cut_ceiling = 0.7 it grows to at
+    most 0.7 dt_f, a ceiling rising by CEILING_RELAX = 1.1 per easy increment (the
+    sequence worked by hand), so the run fails less often; an increment of <= 2
+    iterations lifts the ceiling; a bad value is refused."""
+    import msfe.fe.solver as S
+    from msfe.fe.model import ModelError, SolverOptions
+    from msfe.fe.solver import IncrementLog
+
+    real = S.newton
+
+    def newton(system, lin, x, xn, hist, dt, t, summary, si, guess=None):
+        if dt > 0.3:
+            return False, x, None, None, IncrementLog(si, t, dt, [(1.0, 0.0)], False, "dt > 0.3")
+        return real(system, lin, x, xn, hist, dt, t, summary, si, guess)
+
+    monkeypatch.setattr(S, "newton", newton)
+    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+
+    def model(c):
+        return Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                     prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                                 Prescribed("zmin", "uz"),
+                                 Prescribed("zmax", "uz", -0.05, ramp(0.0, 3.0))],
+                     steps=[Step("squash", 3.0, 0.1, dt_max=1.0)],
+                     options=SolverOptions(cut_ceiling=c))
+
+    # each increment of this cube takes <= 2 iterations, which lifts the ceiling
+    # (CEILING_LIFT_ITERS): first with the lift off
+    monkeypatch.setattr(S, "CEILING_LIFT_ITERS", 0)
+    runs = {c: solve(model(c), str(tmp_path / f"c{c}.h5")) for c in (None, 0.7)}
+    tried = [lg.dt for lg in runs[0.7].logs]
+    np.testing.assert_allclose(tried[:8], [0.1, 0.15, 0.225, 0.3375, 0.16875, 0.253125,
+                                           0.2858625, 0.31444875], rtol=1e-12)
+    free = [0.1, 0.15, 0.225, 0.3375, 0.16875, 0.253125, 0.3796875]
+    assert [lg.dt for lg in runs[None].logs][:7] == pytest.approx(free, rel=1e-12)
+    assert runs[0.7].cutbacks < runs[None].cutbacks
+    monkeypatch.setattr(S, "CEILING_LIFT_ITERS", 2)
+    lifted = solve(model(0.7), str(tmp_path / "lifted.h5"))
+    assert max(lg.solve_iters for lg in lifted.logs if lg.converged) <= 2
+    assert [lg.dt for lg in lifted.logs][:7] == pytest.approx(free, rel=1e-12)
+    with pytest.raises(ModelError, match="cut_ceiling"):
+        solve(model(0.0), str(tmp_path / "bad.h5"))
+
+
 @pytest.mark.parametrize("drive, s_expected", [(25.0, 1.0 / 32.0), (18.0, 0.05)])
 def test_line_search_floor_step_is_taken_only_where_it_is_admissible(drive, s_expected):
     """The top of a unit cube driven `drive` mm down: the trials invert the element down
@@ -554,3 +631,43 @@ def test_a_failed_extrapolated_start_is_retried_from_the_plain_start_only_with_r
     np.testing.assert_allclose(starts[0], g)
     if retry:
         np.testing.assert_allclose(starts[1], x)
+
+
+@pytest.mark.skipif(not pardiso_available(), reason="pypardiso not installed")
+def test_inexact_newton_steps_reach_the_exact_steps_states_with_fewer_refinements(
+        tmp_path, monkeypatch):
+    """Mixed-precision Pardiso refines a Newton step only to LINEAR_FORCING of the force
+    tolerance (relative to |R|), not to MIXED_RTOL: a bar bent and stretched through a
+    reference point (a moment row in the force norm) converges in as many iterations, to
+    states within the tolerance of the exact steps', with fewer refinement steps; with the
+    forcing off (0) every solve is refined to MIXED_RTOL."""
+    import msfe.fe.linear as L
+    import msfe.fe.solver as S
+    from msfe.fe.model import ReferencePoint, RPPrescribed, SolverOptions
+
+    monkeypatch.setattr(L, "MIXED_MIN_DOF", 0)
+    mesh = structured_box(2, 2, 8, (2.0, 2.0, 20.0))
+    rp = ReferencePoint("top", (1.0, 1.0, 20.0), tie=["zmax"],
+                        prescribed=[RPPrescribed("rx", 0.3, ramp(0, 1)),
+                                    RPPrescribed("uz", 4.0, ramp(0, 1))]
+                        + [RPPrescribed(d, 0.0) for d in ("ux", "uy", "ry", "rz")])
+
+    def run(forcing, name):
+        monkeypatch.setattr(S, "LINEAR_FORCING", forcing)
+        m = Model(mesh, [Block("b", "all", "neo_hookean", {"E": 10.0, "nu": 0.3})],
+                  prescribed=[Prescribed("zmin", d) for d in ("ux", "uy", "uz")],
+                  steps=[Step("bend", 1.0, 0.25)], reference_points=[rp],
+                  options=SolverOptions(rtol=1e-6, etol=None, dtol=None, extrapolate=False,
+                                        linear_solver="pardiso", mixed_precision=True))
+        s = solve(m, str(tmp_path / f"{name}.h5"))
+        return s, read_results(str(tmp_path / f"{name}.h5"))
+
+    forcing = S.LINEAR_FORCING
+    s_ex, r_ex = run(0.0, "exact")
+    s_in, r_in = run(forcing, "inexact")
+    assert s_ex.linear["mixed"] and s_in.linear["mixed"]
+    assert [len(lg.residuals) for lg in s_in.logs] == [len(lg.residuals) for lg in s_ex.logs]
+    assert np.median(newton_orders(s_in.logs)) > 1.8
+    assert s_in.linear["refinements"] < s_ex.linear["refinements"]
+    scale = np.abs(r_ex["u"]).max()
+    assert np.abs(r_in["u"] - r_ex["u"]).max() < 1e-6 * scale

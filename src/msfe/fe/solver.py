@@ -31,7 +31,24 @@ TAIL_RATIO, TAIL_BAND = 0.7, 30.0  # SolverOptions.tail_reuse: see _iterate
 # SolverOptions.forecast: judged from this many iterations of one solve on (Abaqus's
 # I_R = 8), over the mean rate of the last FORECAST_SPAN
 FORECAST_AFTER, FORECAST_SPAN = 8, 4
+# and a solve whose line search cut each of its last LS_STALL_STEPS Newton steps to
+# s < LS_STALL_S with the residual still above LS_STALL_BAND x the alternative tolerance:
+# the tangent does not follow the response over the increment (a contact patch changing
+# under the step). Paper-sized stance, t = 0.2-0.36 s: 19 of 58 attempts failed, 159 of
+# 334 Newton steps, at s = 0.05-0.15 from their 2nd-4th step on, held to the 8th by the
+# rate rule; one converged attempt of the 39 had such a run
+LS_STALL_STEPS, LS_STALL_S, LS_STALL_BAND = 3, 0.3, 3.0
 AUGMENT_BUDGET = 4  # all Newton solves of one increment together: at most this many max_iter
+# inexact Newton (Eisenstat & Walker 1996; docs/theory.md section 4): a linear solve may
+# leave |K dx + R| up to this fraction of the increment's strictest tolerance, an error
+# the next residual cannot show (mixed-precision Pardiso stops its refinement there)
+LINEAR_FORCING = 0.01
+# SolverOptions.cut_ceiling: the ceiling left by a cut-back rises by this factor with each
+# easy increment (from 0.7 dt_f back to dt_f in 4), and is lifted by an increment whose
+# solves took <= CEILING_LIFT_ITERS iterations: the paper-sized stance cut back to
+# dt = 1e-4 s at t = 0.377 s, after which increments of 1-2 iterations grew by 1.1 each
+# (30 increments back to 0.0027 s)
+CEILING_RELAX, CEILING_LIFT_ITERS = 1.1, 2
 
 
 class ConvergenceError(RuntimeError):
@@ -50,6 +67,7 @@ class IncrementLog:
     solve_iters: int = 0  # Newton iterations of the longest solve between multiplier updates
     late: bool = False  # accepted at the alternative tolerance rtol_late (SolverOptions)
     reused: int = 0  # steps made with the last factorisation (SolverOptions.tail_reuse)
+    steps: list[float] = field(default_factory=list)  # the line search's s per Newton step
 
 
 @dataclass
@@ -167,6 +185,8 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # and it is within TAIL_BAND of the alternative tolerance
     last_s, last_nu, reused, n_reused = 1.0, None, False, 0
     slow = None  # why the forecast (SolverOptions.forecast) ended the solve
+    steps = []
+    small_run = 0  # consecutive line-search cuts below LS_STALL_S in the current solve
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
         if ev_next is not None:
@@ -176,7 +196,8 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         summary.time_assembly += _time.perf_counter() - t0
         if ev.fail_element >= 0:
             return False, x, ev, None, IncrementLog(step, t, dt, res, False,
-                                                    f"element {ev.fail_element} (block {ev.fail_block}) inverted")
+                                                    f"element {ev.fail_element} (block {ev.fail_block}) inverted",
+                                                    steps=steps)
         # the residual is checked first; the tangent (elimination, matrix, rigid reduction)
         # is made from an evaluation that holds it only when a Newton step follows
         R_raw = ev.R.copy() if ev.Kdata is not None else None
@@ -187,7 +208,8 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
         nu_, np_ = _norms(system, R)
         res.append((nu_, np_))
         if not (np.isfinite(nu_) and np.isfinite(np_)):
-            return False, x, ev, None, IncrementLog(step, t, dt, res, False, "non-finite residual")
+            return False, x, ev, None, IncrementLog(step, t, dt, res, False, "non-finite residual",
+                                                    steps=steps)
         # force reactions only: a prescribed rotation's moment reaction is in N mm (the
         # knee's flexion moment, ~1e4-1e5 N mm, made the tolerances 8-80 N). The load
         # carried is the sum of their magnitudes (not their 2-norm, which falls as
@@ -229,6 +251,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             # equilibrium of the multipliers the interactions hold.
             if it < max_total and _augment(system, x):
                 last_dx = None
+                small_run = 0
                 longest, it_aug = max(longest, it - it_aug), it
                 want_K = False
                 n_early += early
@@ -239,20 +262,26 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             return True, x, ev, react_full, IncrementLog(step, t, dt, res, True, tol=tol,
                                                          solve_iters=max(longest, it - it_aug),
                                                          late=(late or stall_below) and nu_ > tol_main[0],
-                                                         reused=n_reused)
+                                                         reused=n_reused, steps=steps)
         if it - it_aug == opt.max_iter or it == max_total:
             break
         # a residual already below the alternative tolerance is accepted at late_iters if
         # it stays there: no forecast (a 2.3 N floor of the paper-sized knee against 3.29 N
         # was given up at its 8th iteration, one before late_iters, and cut back to dt_min)
-        if opt.forecast and opt.rtol_late is not None and it - it_aug >= FORECAST_AFTER \
-                and nu_ > tol_alt[0]:
-            rate = (nu_ / res[it - FORECAST_SPAN][0]) ** (1.0 / FORECAST_SPAN)
-            need = np.inf if rate >= 1.0 else np.log(tol_alt[0] / nu_) / np.log(rate)
-            if it - it_aug + need > opt.max_iter:
-                slow = (f"the residual {nu_:.3g} N falls by {100 * (1 - rate):.3g} % per "
-                        f"iteration (over the last {FORECAST_SPAN}) and would not reach "
-                        f"{tol_alt[0]:.3g} N within {opt.max_iter} iterations")
+        if opt.forecast and opt.rtol_late is not None and nu_ > tol_alt[0]:
+            if it - it_aug >= FORECAST_AFTER:
+                rate = (nu_ / res[it - FORECAST_SPAN][0]) ** (1.0 / FORECAST_SPAN)
+                need = np.inf if rate >= 1.0 else np.log(tol_alt[0] / nu_) / np.log(rate)
+                if it - it_aug + need > opt.max_iter:
+                    slow = (f"the residual {nu_:.3g} N falls by {100 * (1 - rate):.3g} % per "
+                            f"iteration (over the last {FORECAST_SPAN}) and would not reach "
+                            f"{tol_alt[0]:.3g} N within {opt.max_iter} iterations")
+                    break
+            if small_run >= LS_STALL_STEPS and nu_ > LS_STALL_BAND * tol_alt[0]:
+                slow = (f"the line search cut the last {small_run} Newton steps to "
+                        f"s < {LS_STALL_S} and the residual {nu_:.3g} N is "
+                        f"{nu_ / tol_alt[0]:.3g}x the alternative tolerance {tol_alt[0]:.3g} N "
+                        f"(the tangent does not follow the response over this increment)")
                 break
         dx = None
         stalled = (opt.tail_reuse and opt.rtol_late is not None and last_nu is not None
@@ -269,7 +298,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             # that moved the residual past the tolerance the multipliers barely change the
             # tangent (then full Newton again)
             t0 = _time.perf_counter()
-            dx = lin.resolve(-R)
+            dx = lin.resolve(-R, _forcing(system, R, tol_main))
             summary.time_solve += _time.perf_counter() - t0
             reused = floor and dx is not None
             n_reused += reused
@@ -285,10 +314,10 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             summary.time_assembly += _time.perf_counter() - t0
             t0 = _time.perf_counter()
             try:
-                dx = lin.solve(K, -R)
+                dx = lin.solve(K, -R, _forcing(system, R, tol_main))
             except (LinearSolverError, RuntimeError) as exc:
                 return False, x, ev, None, IncrementLog(step, t, dt, res, False,
-                                                        f"linear solve: {exc}")
+                                                        f"linear solve: {exc}", steps=steps)
             summary.time_solve += _time.perf_counter() - t0
         want_K, updated = True, False
         summary.iterations += 1
@@ -302,6 +331,8 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
             summary.time_assembly += _time.perf_counter() - t0
             want_K = ev_next is None
         last_s = s
+        steps.append(s)
+        small_run = small_run + 1 if s < LS_STALL_S else 0
         last_dx, last_energy = s * dx, s * energy
         # x_next: the evaluated point, its rigid slave DOFs set from the rigid map
         x = x_next if ev_next is not None else x + s * dx
@@ -309,8 +340,21 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     return False, x, ev, None, IncrementLog(
         step, t, dt, res, False, (slow or f"no convergence in {it - it_aug} iterations")
         + (f" (after {it_aug} iterations with multiplier updates)" if it_aug else "")
-        + f"; largest residual at DOFs {_dof_names(system, worst)}"
+        + f"; largest residual at DOFs {_dof_names(system, worst)}", steps=steps
     )
+
+
+def _forcing(system: System, R: np.ndarray, tol) -> float:
+    """The relative linear residual |K dx + R| / |R| a Newton step may leave: LINEAR_FORCING
+    of the force tolerance (and of the volume one where there are pressure DOFs), as a
+    bound on every component, the force norm's moment weights included."""
+    nb = float(np.linalg.norm(R))
+    if nb == 0.0:
+        return 0.0
+    allowed = tol[0] / max(1.0, float(system.norm_w.max()) if system.norm_w.size else 1.0)
+    if system.is_p.any():
+        allowed = min(allowed, tol[1])
+    return LINEAR_FORCING * allowed / nb
 
 
 def _predict(system: System, lin: LinearSolver, x, xn, hist, dt, t, summary) -> np.ndarray:
@@ -461,6 +505,9 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     if not (isinstance(opt.grow_after, int) and opt.grow_after >= 1):
         raise ModelError(f"SolverOptions.grow_after must be an integer >= 1 (consecutive "
                          f"easy increments before dt grows), got {opt.grow_after!r}")
+    if opt.cut_ceiling is not None and not (np.isfinite(opt.cut_ceiling) and opt.cut_ceiling > 0):
+        raise ModelError(f"SolverOptions.cut_ceiling must be > 0 (a multiple of the dt that "
+                         f"failed) or None (off), got {opt.cut_ceiling!r}")
     lin = LinearSolver(opt.linear_solver, symmetric=system.symmetric, threads=opt.threads,
                        saddle_point=bool(system.is_p.any()), krylov=opt.krylov,
                        mixed=opt.mixed_precision)
@@ -469,6 +516,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
     x, hist = system.initial_state()
     t = 0.0
     start_step, dt_state, easy, inc = 0, None, 0, 0
+    ceiling = np.inf  # SolverOptions.cut_ceiling: the largest dt to grow to
     if writer is not None and resume:
         last = writer.last_state()
         if last is not None:
@@ -478,6 +526,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             dt_state = float(ctrl["dt"])
             easy = int(ctrl["easy"])
             inc = int(ctrl["increment"])
+            ceiling = float(ctrl.get("ceiling", np.inf))
             if opt.lagged_augment:
                 system.evaluate(x, x, hist, dt_state, t, want_K=False)  # the pairs' time
                 _augment(system, x)
@@ -491,6 +540,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
             resumed = dt_state is not None and si == start_step
             dt = dt_state if resumed else _first_dt(step)
             easy = easy if resumed else 0  # a step's first increments start the count
+            ceiling = ceiling if resumed else np.inf
             dt_state = None
             n_inc = 0
             x_prev, dt_prev = None, None  # the step's last increment, for extrapolation
@@ -508,6 +558,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 if not ok:
                     summary.cutbacks += 1
                     easy = 0  # the failed attempt is a hard increment (grow_after)
+                    if opt.cut_ceiling is not None:
+                        ceiling = opt.cut_ceiling * dt_try
                     dt = dt_try * opt.cut
                     if progress:
                         progress(f"  cut back at t = {t + dt_try:.6g} s: {ilog.reason}; dt -> {dt:.3g}")
@@ -530,7 +582,11 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 # augmented-Lagrangian interactions) took <= easy_iters iterations
                 easy_inc = ilog.solve_iters <= opt.easy_iters
                 easy = easy + 1 if easy_inc else 0
-                dt = min(dt_try * opt.grow, dt_max) if easy >= opt.grow_after else dt_try
+                if easy_inc and opt.cut_ceiling is not None:
+                    ceiling = np.inf if ilog.solve_iters <= CEILING_LIFT_ITERS \
+                        else ceiling * CEILING_RELAX
+                dt = min(dt_try * opt.grow, dt_max, max(ceiling, dt_try)) \
+                    if easy >= opt.grow_after else dt_try
                 line = (f"step {si} {step.name} inc {inc} t {t:.6g} dt {dt_try:.4g} iters {its} "
                         + (f"({ilog.reused} with the last factorisation) " if ilog.reused else "")
                         + "|R| " + " ".join(f"{a:.2e}/{b:.2e}" for a, b in ilog.residuals)
@@ -541,7 +597,8 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                     progress(line)
                 if writer is not None and (n_inc % step.output_every == 0 or t >= step.t_end - 1e-12):
                     writer.append(si, t, x, react, ev.gp, hist,
-                                  {"step": si, "t": t, "dt": dt, "easy": easy, "increment": inc}, line)
+                                  {"step": si, "t": t, "dt": dt, "easy": easy, "increment": inc,
+                                   "ceiling": ceiling}, line)
                 if opt.lagged_augment:
                     # after the output: the written pressures are the ones in equilibrium
                     # with x; the state on disk holds the multipliers before this update,
@@ -550,7 +607,7 @@ def solve(model: Model, results: str | None = None, resume: bool = False,
                 if n_inc > step.max_increments:
                     raise ConvergenceError(f"step {step.name!r}: more than {step.max_increments} increments")
             if writer is not None and si + 1 < len(model.steps):
-                writer.set_controller(step=si + 1, dt=_first_dt(model.steps[si + 1]))
+                writer.set_controller(step=si + 1, dt=_first_dt(model.steps[si + 1]), ceiling=np.inf)
     except (ConvergenceError, KeyboardInterrupt) as exc:
         # what ran before the stop or an interrupt (increments, iterations, time split)
         # stays readable

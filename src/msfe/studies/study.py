@@ -48,7 +48,7 @@ source, function, file contents and options is reused instead of remade.
 [options] (all optional; OPTIONS lists them): fe = false skips the FE stage; frames = N
 or stance_end = seconds cut the simulated stance short (quick looks, tests);
 frames_per_increment; dt_min (s, every step); stance_dt_max (s); max_iter, linear_solver,
-late_on_stall, forecast, retry_plain, grow_after (solver options);
+late_on_stall, forecast, retry_plain, grow_after, cut_ceiling (solver options);
 xdmf_every; contact_blend (the knee's contact pairs, Contact.blend); rim_fade (a table
 pair name -> Contact.tol_outside).
 
@@ -90,6 +90,9 @@ OPTIONS = {  # key -> (type, meaning)
                           "cutting back (SolverOptions.retry_plain, default true)"),
     "grow_after": (int, "consecutive easy increments before the time step grows "
                         "(SolverOptions.grow_after; Abaqus/Standard: 2)"),
+    "cut_ceiling": (float, "after a failed attempt at dt_f the time step grows to at most "
+                           "cut_ceiling * dt_f, a ceiling rising 10 % per easy increment "
+                           "(SolverOptions.cut_ceiling, default off)"),
     "xdmf_every": (int, "write every N-th increment to the XDMF series (default 1)"),
     "contact_blend": (float, "blend of contact tractions across master facet edges, 0 "
                              "(off, default) or 0.05-0.99 (docs/theory.md C22)"),
@@ -493,7 +496,7 @@ def trial_specs(study: Study, out: Path, resume: bool = False, verbose: bool = T
 
     o = study.options
     solver = {k: o[k] for k in ("max_iter", "linear_solver", "late_on_stall", "forecast",
-                                "retry_plain", "grow_after") if k in o}
+                                "retry_plain", "grow_after", "cut_ceiling") if k in o}
     specs = []
     for sub in study.subjects:
         for t in sub.trials:
