@@ -215,10 +215,13 @@ def main():
         out["total"] = {k: round(sum(sg[k] or 0 for sg in segments), 1)
                         for k in ("solve_wall_s", "increments", "newton_iterations", "cutbacks",
                                   "factorisations", "iterations_in_failed_attempts")}
+    attempts = out.pop("attempts", [])  # one line each, in a file of their own
     print(json.dumps(out, indent=2))
     tag = ("_fine" if args.fine else "") + (f"_krylov_{args.krylov}" if args.krylov else "")
     res = ROOT / "benchmarks" / "results" / f"bench_knee_stance{tag}.json"
     res.write_text(json.dumps(out, indent=2) + "\n")
+    res.with_name(res.stem + "_attempts.json").write_text(
+        "[\n" + ",\n".join(json.dumps(a) for a in attempts) + "\n]\n")
     wall_all = out["total"]["solve_wall_s"] if "total" in out else wall
     print(f"wrote {res}; wall {wall_all:.0f} s"
           + (f" over {len(segments)} segments" if len(segments) > 1 else "")
