@@ -561,6 +561,18 @@ def test_cut_ceiling_keeps_dt_below_the_dt_that_failed(tmp_path, monkeypatch):
     free = [0.1, 0.15, 0.225, 0.3375, 0.16875, 0.253125, 0.3796875]
     assert [lg.dt for lg in runs[None].logs][:7] == pytest.approx(free, rel=1e-12)
     assert runs[0.7].cutbacks < runs[None].cutbacks
+    # the ceiling is controller state: a run stopped after its 5th increment (past the
+    # first cut-back, below the ceiling) and resumed tries the same time steps as the run
+    # straight through
+    from dataclasses import replace
+
+    m = model(0.7)
+    short = replace(m, steps=[replace(m.steps[0], max_increments=4)])
+    with pytest.raises(ConvergenceError, match="more than 4 increments"):
+        solve(short, str(tmp_path / "part.h5"))
+    rest = solve(m, str(tmp_path / "part.h5"), resume=True)
+    done = [lg.dt for lg in runs[0.7].logs if lg.converged]
+    np.testing.assert_allclose([lg.dt for lg in rest.logs if lg.converged], done[5:], rtol=1e-12)
     monkeypatch.setattr(S, "CEILING_LIFT_ITERS", 2)
     lifted = solve(model(0.7), str(tmp_path / "lifted.h5"))
     assert max(lg.solve_iters for lg in lifted.logs if lg.converged) <= 2

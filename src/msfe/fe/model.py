@@ -235,7 +235,9 @@ class SolverOptions:
     # solver.FORECAST_AFTER iterations on, the residual's mean rate over the last
     # solver.FORECAST_SPAN iterations projects the iterations still needed; a facet
     # switch that flips at every step (2.1-2.2 N for 20 iterations) then costs 8 instead
-    # of max_iter before the retry or the cut-back. Off for the knee (neutral, session 18)
+    # of max_iter before the retry or the cut-back. Also a solve whose line search cut its
+    # last solver.LS_STALL_STEPS steps short far above that tolerance is given up at once.
+    # On in the paper-sized knee's study, off in the coarse one's
     forecast: bool = False
     # augmented-Lagrangian multiplier updates may be made once the residual is below
     # augment_at times the tolerance (1: only at a converged state). An update moves the

@@ -34,7 +34,7 @@ Schema (version 1; all arrays float64 unless noted, n = increments written):
      x (ndof,)                       full solution vector
      hist/<block> (ne_b,8,nh)        material history (float64)
      inter/<name>/<key>              interaction restart state (e.g. multipliers)
-     attrs                           step, t, dt, easy, increment (time-step controller)
+     attrs                           step, t, dt, easy, increment, ceiling (time-step controller)
   /log                               one line per increment (variable-length string):
                                      step, t, dt, iterations, residual norms
 """

@@ -8,7 +8,9 @@ element, a non-finite solve) is retried with dt * cut; below dt_min the run stop
 a diagnosis naming the worst nodes and elements, every converged increment already
 on disk. After an increment whose Newton solves (the first, and each one after a
 multiplier update of an augmented-Lagrangian interaction) needed <= easy_iters
-iterations each, dt grows by `grow`.
+iterations each, dt grows by `grow` (at most to SolverOptions.cut_ceiling times a dt that
+failed, where set). Each Newton step's linear solve needs only the accuracy the
+tolerance can see (LINEAR_FORCING, an inexact Newton method).
 """
 
 from __future__ import annotations
