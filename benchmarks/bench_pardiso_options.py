@@ -56,13 +56,13 @@ def collect(fine: bool, n_solves: int, every: int):
     kept, count = [], [0]
     orig = linear.LinearSolver.solve
 
-    def spy(self, K, b):  # measurement only: keep copies of what the solver is given
+    def spy(self, K, b, *rest):  # measurement only: keep copies of what the solver is given
         count[0] += 1
         if count[0] % every == 0:
             kept.append((sp.csr_matrix(K, copy=True), np.array(b, copy=True), self.symmetric))
         if count[0] >= n_solves:
             raise _Enough
-        return orig(self, K, b)
+        return orig(self, K, b, *rest)
 
     linear.LinearSolver.solve = spy
     try:

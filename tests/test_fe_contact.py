@@ -648,13 +648,13 @@ def test_modified_newton_step_after_a_multiplier_update(tmp_path, monkeypatch):
     calls = {"solve": 0, "resolve": 0}
     orig_solve, orig_resolve = linear.LinearSolver.solve, linear.LinearSolver.resolve
 
-    def spy_solve(self, K, b):
+    def spy_solve(self, K, b, *rest):
         calls["solve"] += 1
-        return orig_solve(self, K, b)
+        return orig_solve(self, K, b, *rest)
 
-    def spy_resolve(self, b):
+    def spy_resolve(self, b, *rest):
         calls["resolve"] += 1
-        return orig_resolve(self, b)
+        return orig_resolve(self, b, *rest)
 
     monkeypatch.setattr(linear.LinearSolver, "solve", spy_solve)
     monkeypatch.setattr(linear.LinearSolver, "resolve", spy_resolve)
