@@ -280,8 +280,8 @@ class SolverOptions:
     # after an attempt at dt_f fails, dt grows to at most cut_ceiling * dt_f, a ceiling that
     # rises by solver.CEILING_RELAX with each easy increment (None: off, dt grows back to
     # the dt that failed in two easy increments). A knee whose contact changes make a dt
-    # too large fails again there: the paper-sized stance's t = 0.2-0.36 s cut back 19
-    # times, each failure at 1.5x a dt that converged (docs/theory.md section 4)
+    # too large fails again there: the paper-sized stance's t = 0.2-0.36 s cut back 18
+    # times, mostly at 1.5x a dt that had converged (docs/theory.md section 4)
     cut_ceiling: float | None = None
     threads: int | None = None
 

@@ -185,9 +185,9 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
     # the residual floor of a contact point switching facets (SolverOptions.tail_reuse):
     # the last step's line search backtracked, its residual fell by less than TAIL_RATIO
     # and it is within TAIL_BAND of the alternative tolerance
-    last_s, last_nu, reused, n_reused = 1.0, None, False, 0
+    last_nu, reused, n_reused = None, False, 0
     slow = None  # why the forecast (SolverOptions.forecast) ended the solve
-    steps = []
+    steps = []  # the line search's s of each Newton step
     small_run = 0  # consecutive line-search cuts below LS_STALL_S in the current solve
     for it in range(max_total + 1):
         t0 = _time.perf_counter()
@@ -287,7 +287,7 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                 break
         dx = None
         stalled = (opt.tail_reuse and opt.rtol_late is not None and last_nu is not None
-                   and last_s < 1.0 and nu_ > TAIL_RATIO * last_nu
+                   and steps[-1] < 1.0 and nu_ > TAIL_RATIO * last_nu
                    and nu_ <= TAIL_BAND * opt.rtol_late * load
                    and not (reused and nu_ >= last_nu))  # a reused step that did not help
         last_nu = nu_
@@ -332,7 +332,6 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
                                               full_K=not reused)
             summary.time_assembly += _time.perf_counter() - t0
             want_K = ev_next is None
-        last_s = s
         steps.append(s)
         small_run = small_run + 1 if s < LS_STALL_S else 0
         last_dx, last_energy = s * dx, s * energy
@@ -347,9 +346,9 @@ def _iterate(system: System, lin: LinearSolver, x_start, x, xn, hist, dt, t,
 
 
 def _forcing(system: System, R: np.ndarray, tol) -> float:
-    """The relative linear residual |K dx + R| / |R| a Newton step may leave: LINEAR_FORCING
-    of the force tolerance (and of the volume one where there are pressure DOFs), as a
-    bound on every component, the force norm's moment weights included."""
+    """The relative linear residual |K dx + R| / |R| a Newton step may leave: its force norm
+    (moment weights included) and its volume norm (where there are pressure DOFs) then
+    stay below LINEAR_FORCING of their tolerances."""
     nb = float(np.linalg.norm(R))
     if nb == 0.0:
         return 0.0
