@@ -498,22 +498,28 @@ def test_line_search_halves_past_inverting_trials_to_an_admissible_point():
     assert system.evaluate(x + 0.05 * dx, x, hist, 1.0, 1.0, want_K=False).fail_element >= 0
 
 
+def _squashed_cube(t_end, **options):
+    """One hex8 squashed 5 % over t_end, first dt 0.1, dt_max 1: 1-2 Newton iterations per
+    increment, for the time-step controller's tests."""
+    from msfe.fe.model import SolverOptions
+
+    return Model(structured_box(1, 1, 1, (1.0, 1.0, 1.0)),
+                 [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
+                 prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
+                             Prescribed("zmin", "uz"),
+                             Prescribed("zmax", "uz", -0.05, ramp(0.0, t_end))],
+                 steps=[Step("squash", t_end, 0.1, dt_max=1.0)], options=SolverOptions(**options))
+
+
 @pytest.mark.parametrize("grow_after, expected", [(1, [0.1, 0.15, 0.225]), (2, [0.1, 0.1, 0.15, 0.225])])
 def test_dt_grows_after_grow_after_consecutive_easy_increments(tmp_path, grow_after, expected):
     """A mildly squashed cube converges in a few iterations per increment: dt grows by 1.5
     after each easy increment by default, after the second in a row with grow_after = 2
     (Abaqus/Standard's rule), and a bad value is refused by name."""
-    from msfe.fe.model import ModelError, SolverOptions
-
-    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
+    from msfe.fe.model import ModelError
 
     def model(g):
-        return Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-                     prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
-                                 Prescribed("zmin", "uz"),
-                                 Prescribed("zmax", "uz", -0.05, ramp(0.0, 1.0))],
-                     steps=[Step("squash", 1.0, 0.1, dt_max=1.0)],
-                     options=SolverOptions(grow_after=g))
+        return _squashed_cube(1.0, grow_after=g)
 
     s = solve(model(grow_after), str(tmp_path / "r.h5"))
     dts = [lg.dt for lg in s.logs if lg.converged]
@@ -530,7 +536,7 @@ def test_cut_ceiling_keeps_dt_below_the_dt_that_failed(tmp_path, monkeypatch):
     sequence worked by hand), so the run fails less often; an increment of <= 2
     iterations lifts the ceiling; a bad value is refused."""
     import msfe.fe.solver as S
-    from msfe.fe.model import ModelError, SolverOptions
+    from msfe.fe.model import ModelError
     from msfe.fe.solver import IncrementLog
 
     real = S.newton
@@ -541,15 +547,9 @@ def test_cut_ceiling_keeps_dt_below_the_dt_that_failed(tmp_path, monkeypatch):
         return real(system, lin, x, xn, hist, dt, t, summary, si, guess)
 
     monkeypatch.setattr(S, "newton", newton)
-    mesh = structured_box(1, 1, 1, (1.0, 1.0, 1.0))
 
     def model(c):
-        return Model(mesh, [Block("b", "all", "neo_hookean", {"E": 1.0, "nu": 0.3})],
-                     prescribed=[Prescribed("xmin", "ux"), Prescribed("ymin", "uy"),
-                                 Prescribed("zmin", "uz"),
-                                 Prescribed("zmax", "uz", -0.05, ramp(0.0, 3.0))],
-                     steps=[Step("squash", 3.0, 0.1, dt_max=1.0)],
-                     options=SolverOptions(cut_ceiling=c))
+        return _squashed_cube(3.0, cut_ceiling=c)
 
     # each increment of this cube takes <= 2 iterations, which lifts the ceiling
     # (CEILING_LIFT_ITERS): first with the lift off
